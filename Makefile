@@ -1,0 +1,42 @@
+# dp_walker: the two commands of the quick start are `make demo` and `make test`.
+# Each creates .venv from the pinned requirements when it is missing or stale.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+# ament_index lookups (message definitions, `ros2 run`-style resolution) need this.
+export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export ROS_LOG_DIR ?= $(CURDIR)/log/ros
+export MPLBACKEND := Agg
+
+.PHONY: venv test demo bench policies figures robustness clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt requirements-dev.txt setup.py package.xml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --disable-pip-version-check -q -r requirements-dev.txt
+	$(PY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
+	@# setup.cfg puts scripts in lib/dp_walker (the `ros2 run` layout); link them into bin/ too
+	for e in $(VENV)/lib/dp_walker/*; do ln -sf ../lib/dp_walker/$$(basename $$e) $(VENV)/bin/; done
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q test
+
+demo: $(STAMP)
+	$(VENV)/bin/walker_demo
+
+bench: $(STAMP)
+	$(PY) benchmarks/run_all.py
+
+policies: $(STAMP)
+	$(VENV)/bin/walker_dp solve --model planar --out policies/planar
+
+figures: $(STAMP)
+	$(VENV)/bin/walker_dp plot --model planar --out docs/figures
+
+clean:
+	rm -rf build install log .pytest_cache

@@ -1,0 +1,1 @@
+"""Dynamic programming: grids, costs, transition tables, value and policy iteration."""

@@ -1,0 +1,191 @@
+"""Transition tables and value / policy iteration (paper equations (1)-(2)).
+
+The Poincare step map is evaluated once per (state grid point, action) pair
+and stored as a :class:`TransitionTable`: the multilinear stencil of the next
+state, the step time and whether the step fails.  A policy for one desired
+velocity then only needs the one-step cost array and a DP solve over that
+table, so the expensive physics is shared by all policies on a grid.
+
+Value iteration is the paper's method: exhaustive search over all discretised
+actions, ``V(x) <- min_u c(x, u) + gamma V(f(x, u))`` with multilinear lookups.
+Policy iteration solves the same Bellman equation on the same table (exact
+policy evaluation by a sparse linear solve) and reaches the same fixed point
+in a handful of iterations; a test checks that both give the same policy.
+Failures (falls) are terminal with a cost far above any walking cost.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .grid import Grid
+
+FAIL_COST = 1e7  # terminal cost of a fall: > 1e5 so no policy falls on purpose
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Options of the DP solve, in one place.
+
+    discount:   gamma per step (paper: 0.99).
+    method:     'policy_iteration' (exact evaluation, default) or
+                'value_iteration' (the paper's plain sweeps).
+    tol:        value iteration stops when max |V_k+1 - V_k| < tol.
+    max_iter:   cap on sweeps (VI) or improvement steps (PI).
+    fail_cost:  terminal cost of a failed step.
+    callback:   called as callback(iteration, V, policy) after each iteration.
+    """
+
+    discount: float = 0.99
+    method: str = "policy_iteration"
+    tol: float = 1e-9
+    max_iter: int = 20000
+    fail_cost: float = FAIL_COST
+    callback: Callable | None = field(default=None, compare=False)
+
+
+@dataclass
+class TransitionTable:
+    """Physics of one model on one state grid and action set.
+
+    Shapes: S grid points, A actions, K = 2**ndim stencil corners.
+    """
+
+    state_grid: Grid
+    action_names: tuple
+    action_axes: tuple            # one 1-D array per action dimension
+    actions: np.ndarray           # (A, n_action_dims), tensor product of the axes
+    next_state: np.ndarray        # (S, A, ndim), nan where failed
+    step_time: np.ndarray         # (S, A), nan where failed
+    failed: np.ndarray            # (S, A) bool
+    reason: np.ndarray            # (S, A) int8 failure reason
+    index: np.ndarray = None      # (S, A, K) int32 stencil into the value table
+    weight: np.ndarray = None     # (S, A, K) float64 stencil weights
+
+    def __post_init__(self):
+        if self.index is None:
+            safe = np.where(self.failed[..., None], self.state_grid.points()[:, None, :],
+                            self.next_state)
+            index, weight = self.state_grid.weights(safe)
+            self.index = index.astype(np.int32)
+            self.weight = np.where(self.failed[..., None], 0.0, weight)
+
+    @property
+    def n_states(self) -> int:
+        return self.failed.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        return self.failed.shape[1]
+
+    def expected_value(self, values):
+        """sum_k w_k V[i_k] for every (state, action): shape (S, A)."""
+        return np.einsum("sak,sak->sa", values[self.index], self.weight)
+
+
+def build_table(step_fn, state_grid: Grid, action_names, action_axes, chunk: int = 64) -> TransitionTable:
+    """Evaluate ``step_fn(states (S, A, d), actions (S, A, k))`` over grid x actions.
+
+    ``step_fn`` returns ``(next_state (..., d), step_time (...), reason (...))``.
+    States are processed in chunks to bound memory.
+    """
+    action_axes = tuple(np.asarray(a, dtype=float) for a in action_axes)
+    mesh = np.meshgrid(*action_axes, indexing="ij")
+    actions = np.stack([m.ravel() for m in mesh], axis=-1)
+    states = state_grid.points()
+    S, A, d = states.shape[0], actions.shape[0], state_grid.ndim
+    next_state = np.empty((S, A, d))
+    step_time = np.empty((S, A))
+    reason = np.empty((S, A), dtype=np.int8)
+    for lo in range(0, S, chunk):
+        hi = min(S, lo + chunk)
+        xs = np.broadcast_to(states[lo:hi, None, :], (hi - lo, A, d))
+        us = np.broadcast_to(actions[None, :, :], (hi - lo, A, actions.shape[1]))
+        nx, t, r = step_fn(xs, us)
+        next_state[lo:hi] = nx
+        step_time[lo:hi] = t
+        reason[lo:hi] = r
+    failed = reason != 0
+    return TransitionTable(state_grid, tuple(action_names), action_axes, actions,
+                           next_state, step_time, failed, reason)
+
+
+def q_values(table: TransitionTable, cost, values, options: SolverOptions):
+    """Q(x, u) = c(x, u) + gamma V(f(x, u)); failed steps cost fail_cost and end."""
+    q = cost + options.discount * table.expected_value(values)
+    return np.where(table.failed, options.fail_cost, q)
+
+
+def _masked_cost(table, cost):
+    return np.where(table.failed, 0.0, np.nan_to_num(cost, nan=0.0, posinf=0.0))
+
+
+def value_iteration(table: TransitionTable, cost, options: SolverOptions = SolverOptions(), v0=None):
+    """Plain value iteration (paper eqs. 1-2). Returns (V, policy, sweeps)."""
+    cost = _masked_cost(table, cost)
+    values = np.zeros(table.n_states) if v0 is None else np.asarray(v0, dtype=float).copy()
+    policy = np.zeros(table.n_states, dtype=np.int64)
+    for k in range(1, options.max_iter + 1):
+        q = q_values(table, cost, values, options)
+        policy = np.argmin(q, axis=1)
+        new = q[np.arange(table.n_states), policy]
+        delta = np.max(np.abs(new - values))
+        values = new
+        if options.callback:
+            options.callback(k, values, policy)
+        if delta < options.tol:
+            break
+    # greedy policy with respect to the converged values
+    q = q_values(table, cost, values, options)
+    policy = np.argmin(q, axis=1)
+    return values, policy, k
+
+
+def evaluate_policy(table: TransitionTable, cost, policy, options: SolverOptions):
+    """Exact V of a fixed policy: solve (I - gamma P_pi) V = c_pi (sparse)."""
+    S = table.n_states
+    rows = np.arange(S)
+    idx = table.index[rows, policy]              # (S, K)
+    w = table.weight[rows, policy]               # (S, K), zero where failed
+    P = sp.csr_matrix((w.ravel(), (np.repeat(rows, idx.shape[1]), idx.ravel())), shape=(S, S))
+    c = np.where(table.failed[rows, policy], options.fail_cost, cost[rows, policy])
+    A = sp.identity(S, format="csr") - options.discount * P
+    return spla.spsolve(A.tocsc(), c)
+
+
+def policy_iteration(table: TransitionTable, cost, options: SolverOptions = SolverOptions()):
+    """Howard policy iteration on the same Bellman equation. Returns (V, policy, iterations).
+
+    Improvement keeps the current action unless another is better by more than
+    a relative 1e-12, so floating-point ties cannot make it cycle.
+    """
+    cost = _masked_cost(table, cost)
+    rows = np.arange(table.n_states)
+    q = np.where(table.failed, options.fail_cost, cost)
+    policy = np.argmin(q, axis=1)
+    values = evaluate_policy(table, cost, policy, options)
+    for k in range(1, options.max_iter + 1):
+        q = q_values(table, cost, values, options)
+        best = np.argmin(q, axis=1)
+        current = q[rows, policy]
+        improve = q[rows, best] < current - 1e-12 * np.maximum(1.0, np.abs(current))
+        if options.callback:
+            options.callback(k, values, policy)
+        if not np.any(improve):
+            break
+        policy = np.where(improve, best, policy)
+        values = evaluate_policy(table, cost, policy, options)
+    return values, policy, k
+
+
+def solve(table: TransitionTable, cost, options: SolverOptions = SolverOptions()):
+    """Solve with ``options.method``. Returns (V, policy indices, iterations)."""
+    if options.method == "policy_iteration":
+        return policy_iteration(table, cost, options)
+    if options.method == "value_iteration":
+        return value_iteration(table, cost, options)
+    raise ValueError(f"unknown DP method {options.method!r}; use 'policy_iteration' or 'value_iteration'")

@@ -1,0 +1,12 @@
+"""Walker models: one module per walker, shared by the simulator and the DP solver."""
+from . import planar
+
+MODELS = {"planar": planar}
+
+
+def get_model(name: str):
+    """Return the model module for ``name`` or raise ValueError naming the choices."""
+    try:
+        return MODELS[name]
+    except KeyError:
+        raise ValueError(f"unknown model {name!r}; choose one of {sorted(MODELS)}") from None

@@ -1,0 +1,242 @@
+"""Stateful 1 ms simulator core of the planar walker (no ROS in here).
+
+The core integrates the model's stance dynamics with RK4 on a fixed 1 ms grid
+and locates touchdown and TOP inside a tick by Newton iteration on the
+integrated trajectory, so events are not quantised to the 1 ms grid.
+
+Usage (what the simulator node does)::
+
+    sim = Simulator()                      # standing at TOP, waiting for an action
+    sim.set_action(step_angle, ankle_torque)
+    while True:
+        events = sim.advance()             # to the next 1 ms boundary or a TOP
+        for ev in events: ...              # 'touchdown', 'top', 'fall'
+        if sim.awaiting_action: ...        # a TOP was reached: answer it
+        if sim.at_boundary: ...            # publish hip state at sim.time_ns
+
+``advance`` stops exactly at a TOP so that the action answering that TOP can
+be applied from the TOP instant (lockstep); in real time the caller simply
+keeps advancing and the previous action stays in force until a new one is set.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from .models import planar
+from .models.planar import PlanarParams
+
+TICK_NS = 1_000_000  # 1 ms in nanoseconds
+
+
+@dataclass
+class Event:
+    """Something that happened inside a tick."""
+
+    kind: str              # 'top', 'touchdown' or 'fall'
+    time: float            # s of sim time (exact, not on the 1 ms grid)
+    step: int              # step index: number of TOPs since reset (first TOP is 0)
+    pitch_rate: float      # rad/s at the event
+    reason: str = ""       # for 'fall': one of planar.REASONS
+
+
+@dataclass
+class HipState:
+    """Generalised coordinates and the hip's Cartesian state at one instant."""
+
+    stance_pitch: float        # rad, stance leg from vertical, + forward
+    stance_pitch_rate: float   # rad/s
+    hip_pitch: float           # rad, swing leg relative to stance (mirror swing)
+    hip_pitch_rate: float      # rad/s
+    hip_x: float               # m, forward position of the hip
+    hip_z: float               # m, height of the hip above the ground
+    hip_vx: float              # m/s
+    hip_vz: float              # m/s
+    foot_x: float              # m, stance foot position
+
+
+class Simulator:
+    """1 ms hybrid simulator of the planar walker."""
+
+    def __init__(self, params: PlanarParams = PlanarParams(), initial_pitch_rate: float = 0.0):
+        self.params = params
+        self.reset(initial_pitch_rate)
+
+    # -- state ----------------------------------------------------------------
+    def reset(self, pitch_rate: float = 0.0) -> None:
+        """Back to TOP over a foot at x = 0 with the given pitch rate (0 = standing)."""
+        if not (math.isfinite(pitch_rate) and 0.0 <= pitch_rate <= self.params.max_pitch_rate):
+            raise ValueError(f"initial pitch rate must be in [0, {self.params.max_pitch_rate}] rad/s, "
+                             f"got {pitch_rate!r}")
+        self.theta = 0.0
+        self.omega = float(pitch_rate)
+        self.foot_x = 0.0
+        self.ticks = 0               # completed 1 ms ticks
+        self.offset = 0.0            # s already integrated inside the current tick
+        self.step = 0
+        self.phase = 1               # 1: TOP -> touchdown, 2: touchdown -> TOP
+        self.step_angle = 0.3
+        self.ankle_torque = 0.0
+        self.fallen = False
+        self.fall_reason = ""
+        self.awaiting_action = True  # at TOP, step 0
+        self.last_top_time = 0.0
+        self.last_top_rate = float(pitch_rate)
+        self.last_step_time = float("nan")
+        self.distance = 0.0
+
+    @property
+    def time(self) -> float:
+        """Sim time in seconds."""
+        return self.ticks * self.params.dt + self.offset
+
+    @property
+    def time_ns(self) -> int:
+        return self.ticks * TICK_NS + int(round(self.offset * 1e9))
+
+    @property
+    def at_boundary(self) -> bool:
+        return self.offset == 0.0
+
+    def set_action(self, step_angle: float, ankle_torque: float) -> None:
+        """Apply a step command from now until the next TOP. Raises ValueError if out of range."""
+        p = self.params
+        if not (math.isfinite(step_angle) and 0.0 < step_angle < p.max_step_angle):
+            raise ValueError(f"step_angle must be in (0, {p.max_step_angle}) rad, got {step_angle!r}")
+        if not (math.isfinite(ankle_torque) and abs(ankle_torque) <= p.max_ankle_torque):
+            raise ValueError(f"ankle_torque must be in [-{p.max_ankle_torque}, {p.max_ankle_torque}] N m, "
+                             f"got {ankle_torque!r}")
+        self.step_angle = float(step_angle)
+        self.ankle_torque = float(ankle_torque)
+        self.awaiting_action = False
+
+    def hip_state(self) -> HipState:
+        p = self.params
+        l = p.leg_length
+        s, c = math.sin(self.theta), math.cos(self.theta)
+        return HipState(self.theta, self.omega, planar.swing_hip_angle(self.theta),
+                        2.0 * self.omega, self.foot_x + l * s, l * c,
+                        l * c * self.omega, -l * s * self.omega, self.foot_x)
+
+    # -- integration ----------------------------------------------------------
+    def _rk4(self, theta: float, omega: float, h: float):
+        p = self.params
+        k = p.mass * p.gravity * p.leg_length / p.inertia
+        b = self.ankle_torque / p.inertia
+
+        def acc(th):
+            return k * math.sin(th) + b
+
+        a1 = acc(theta)
+        a2 = acc(theta + 0.5 * h * omega)
+        a3 = acc(theta + 0.5 * h * (omega + 0.5 * h * a1))
+        a4 = acc(theta + h * (omega + 0.5 * h * a2))
+        theta_n = theta + h * omega + h * h / 6.0 * (a1 + a2 + a3)
+        omega_n = omega + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        return theta_n, omega_n
+
+    def _crossing(self, theta0, omega0, h, target):
+        """Time s in (0, h] at which theta reaches ``target``, and the state there."""
+        th1, om1 = self._rk4(theta0, omega0, h)
+        # cubic Hermite guess, then Newton on the RK4 trajectory
+        s = h * (target - theta0) / (th1 - theta0) if th1 != theta0 else h
+        s = min(max(s, 0.0), h)
+        for _ in range(4):
+            th, om = self._rk4(theta0, omega0, s)
+            if om == 0.0:
+                break
+            s_new = min(max(s - (th - target) / om, 0.0), h)
+            if abs(s_new - s) < 1e-13:
+                s = s_new
+                break
+            s = s_new
+        th, om = self._rk4(theta0, omega0, s)
+        return s, target, om
+
+    def _fall(self, reason: str, events: list) -> None:
+        self.fallen = True
+        self.fall_reason = reason
+        events.append(Event("fall", self.time, self.step, self.omega, reason))
+
+    def advance(self) -> list:
+        """Integrate to the next 1 ms boundary, or stop early exactly at a TOP.
+
+        Returns the events of this call.  Does nothing once fallen.  At a TOP
+        the step counter advances and ``awaiting_action`` becomes True; the
+        previous action stays in force until :meth:`set_action` is called.
+        """
+        events: list = []
+        if self.fallen:
+            # frozen where it fell; sim time keeps running
+            self._finish_tick()
+            return events
+        p = self.params
+        if self.theta == 0.0 and self.omega == 0.0 and self.ankle_torque == 0.0 and self.phase == 1:
+            # balanced at TOP with no torque: time passes, nothing moves
+            self._finish_tick()
+            return events
+        while True:
+            h = p.dt - self.offset
+            if h <= 1e-15:
+                self._finish_tick()
+                return events
+            th1, om1 = self._rk4(self.theta, self.omega, h)
+            if self.phase == 1:
+                target = 0.5 * self.step_angle
+                if th1 >= target and self.omega >= 0.0:
+                    s, th, om = self._crossing(self.theta, self.omega, h, target)
+                    self.offset += s
+                    self.theta, self.omega = planar.impact(th, om, self.step_angle)
+                    self.foot_x += 2.0 * p.leg_length * math.sin(0.5 * self.step_angle)
+                    self.phase = 2
+                    events.append(Event("touchdown", self.time, self.step, self.omega))
+                    continue
+                if om1 < 0.0 or th1 < -1e-12:
+                    self.theta, self.omega = th1, om1
+                    self.offset += h
+                    self._fall(planar.REASONS[planar.FELL_BACK], events)
+                    self._finish_tick()
+                    return events
+            else:
+                if th1 >= 0.0:
+                    s, th, om = self._crossing(self.theta, self.omega, h, 0.0)
+                    self.offset += s
+                    self.theta, self.omega = 0.0, om
+                    if om > p.max_pitch_rate:
+                        self._fall(planar.REASONS[planar.TOO_FAST], events)
+                        self._finish_tick()
+                        return events
+                    self.step += 1
+                    self.phase = 1
+                    self.last_step_time = self.time - self.last_top_time
+                    self.last_top_time = self.time
+                    self.last_top_rate = om
+                    self.awaiting_action = True
+                    events.append(Event("top", self.time, self.step, om))
+                    if self.offset >= p.dt - 1e-15:
+                        self._finish_tick()
+                    return events
+                if om1 <= 0.0:
+                    self.theta, self.omega = th1, om1
+                    self.offset += h
+                    self._fall(planar.REASONS[planar.NO_TOP], events)
+                    self._finish_tick()
+                    return events
+            self.theta, self.omega = th1, om1
+            self._finish_tick()
+            return events
+
+    def _finish_tick(self) -> None:
+        self.ticks += 1
+        self.offset = 0.0
+
+    def run_to_top(self, max_time: float = 10.0) -> Event | None:
+        """Advance until the next TOP or fall (convenience for offline use)."""
+        t_end = self.time + max_time
+        while self.time < t_end:
+            for ev in self.advance():
+                if ev.kind in ("top", "fall"):
+                    return ev
+            if self.fallen:
+                return None
+        return None
