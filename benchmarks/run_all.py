@@ -1,0 +1,16 @@
+"""Run every benchmark in this folder, one after the other (``make bench``)."""
+import runpy
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ORDER = ["bench_planar_dp.py", "bench_ros.py"]
+
+if __name__ == "__main__":
+    for name in ORDER:
+        path = HERE / name
+        if not path.exists():
+            continue
+        print(f"\n=== {name} ===", flush=True)
+        sys.argv = [str(path)]
+        runpy.run_path(str(path), run_name="__main__")

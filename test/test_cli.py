@@ -1,0 +1,87 @@
+"""The walker_dp command line: JSON contracts and clear errors (run as real subprocesses)."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXE = Path(sys.executable).with_name("walker_dp")
+
+
+def run(*args, check=True):
+    p = subprocess.run([str(EXE), *args], capture_output=True, text=True, timeout=120)
+    if check:
+        assert p.returncode == 0, p.stderr
+    return p
+
+
+def test_equilibria_json_keys_and_units():
+    rows = json.loads(run("equilibria", "--model", "planar", "--json").stdout)
+    assert len(rows) == 15
+    for r in rows:
+        assert set(r) == {"v", "top_pitch_rate", "step_angle", "ankle_torque", "step_time", "forward_speed"}
+        assert 0 < r["top_pitch_rate"] < 3 and 0 < r["step_angle"] < 1 and abs(r["ankle_torque"]) <= 1
+        assert r["forward_speed"] == pytest.approx(2 * __import__("math").sin(r["step_angle"] / 2) / r["step_time"])
+
+
+def test_stepmap_json():
+    out = json.loads(run("stepmap", "--model", "planar", "--state", "pitch_rate=1.0",
+                         "--action", "step_angle=0.5", "ankle_torque=0.5", "--json").stdout)
+    assert set(out) == {"next_state", "step_time", "fell", "reason"}
+    assert out["fell"] is False and out["reason"] == "ok"
+    assert 0.9 < out["next_state"]["pitch_rate"] < 1.2 and 0.3 < out["step_time"] < 0.6
+    fell = json.loads(run("stepmap", "--state", "pitch_rate=0", "--action", "step_angle=0.5",
+                          "ankle_torque=-0.5", "--json").stdout)
+    assert fell["fell"] is True and fell["reason"] == "fell_back" and fell["next_state"]["pitch_rate"] is None
+
+
+@pytest.mark.parametrize("args, message", [
+    (("stepmap", "--state", "pitch=1", "--action", "step_angle=0.5", "ankle_torque=0"), "unknown state"),
+    (("stepmap", "--state", "pitch_rate=nan", "--action", "step_angle=0.5", "ankle_torque=0"), "finite"),
+    (("stepmap", "--state", "pitch_rate=1", "--action", "step_angle=0.5"), "missing action"),
+    (("equilibria", "--model", "biped9000"), "not available"),
+    (("simulate", "--schedule", "2.5,42"), "no policy with v = 42"),
+])
+def test_bad_input_exits_non_zero_with_a_message(args, message):
+    p = run(*args, check=False)
+    assert p.returncode == 2
+    assert message in p.stderr
+
+
+def test_corrupt_policy_directory_exits_non_zero_naming_the_file(tmp_path):
+    from walker_dp_controller.paths import default_policy_dir
+    import shutil
+    d = tmp_path / "planar"
+    shutil.copytree(default_policy_dir("planar"), d)
+    f = d / "v02.50.npz"
+    f.write_bytes(f.read_bytes()[:100])
+    p = run("equilibria", "--policies", str(d), check=False)
+    assert p.returncode == 1
+    assert "v02.50.npz" in p.stderr and "re-run `walker_dp solve`" in p.stderr
+
+
+def test_solve_writes_a_loadable_library(tmp_path):
+    out = tmp_path / "pol"
+    run("solve", "--model", "planar", "--velocities", "1,2.5", "--states", "61",
+        "--step-angle-step", "0.05", "--torque-step", "0.1", "--out", str(out), "--quiet")
+    rows = json.loads(run("equilibria", "--policies", str(out), "--json").stdout)
+    assert [r["v"] for r in rows] == [1.0, 2.5]
+
+
+def test_simulate_prints_the_settle_table():
+    p = run("simulate", "--model", "planar", "--schedule", "2.5,1", "--hold", "4", "--json")
+    out = json.loads(p.stdout)
+    assert out["fell"] is False and len(out["segments"]) == 2
+    assert all(s["steps_to_settle"] is not None for s in out["segments"])
+
+
+def test_plot_writes_the_figures(tmp_path):
+    run("plot", "--model", "planar", "--out", str(tmp_path), "--schedule", "2.5,1", "--hold", "3")
+    for name in ("fig3_step_angle.png", "fig4_ankle_torque.png", "fig5_return_maps.png",
+                 "fig6_velocity_switching.png", "fig6_settle_table.md"):
+        f = tmp_path / name
+        assert f.is_file() and f.stat().st_size > 100
+        if name.endswith(".png"):
+            assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -1,0 +1,291 @@
+"""``walker_dp``: design, inspect and exercise the DP policies offline.
+
+Subcommands (units: rad, rad/s, N m, s, m/s):
+
+* ``solve``       solve policies for desired velocities and write them with an index
+* ``equilibria``  closed-loop equilibrium of every policy (JSON with ``--json``)
+* ``stepmap``     one TOP-to-TOP step of the model
+* ``simulate``    the offline closed loop over a velocity schedule, with the settle table
+* ``plot``        the paper's figures (Figs. 3-6) as PNG
+* ``plot-bag``    a Fig. 6-style figure from a recorded bag
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+EXIT_BAD_INPUT = 2
+EXIT_FAILED = 1
+
+
+class CliError(Exception):
+    """A user-facing error: printed as ``walker_dp: error: ...`` with a non-zero exit."""
+
+    def __init__(self, message, code=EXIT_BAD_INPUT):
+        super().__init__(message)
+        self.code = code
+
+
+def _floats(text: str) -> list:
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}")
+    if not vals or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f"expected finite numbers, got {text!r}")
+    return vals
+
+
+def _assignments(items, allowed, what) -> dict:
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise CliError(f"{what} entries look like NAME=VALUE, got {item!r}; names: {', '.join(allowed)}")
+        if name not in allowed:
+            raise CliError(f"unknown {what} {name!r}; this model has: {', '.join(allowed)}")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise CliError(f"{what} {name} must be a number, got {value!r}") from None
+        if not math.isfinite(out[name]):
+            raise CliError(f"{what} {name} must be finite, got {value!r}")
+    missing = [n for n in allowed if n not in out]
+    if missing:
+        raise CliError(f"missing {what} value(s): {', '.join(missing)} (give NAME=VALUE)")
+    return out
+
+
+MODELS = ("planar",)
+
+
+def _check_model(args):
+    if args.model not in MODELS:
+        raise CliError(f"model {args.model!r} is not available in this build; use --model "
+                       f"{' or '.join(MODELS)}")
+
+
+def _problem(args):
+    from .problems import PlanarGridSpec, get_problem
+    _check_model(args)
+    if args.states < 2 or not (0 < args.step_angle_step < 0.5) or not (0 < args.torque_step <= 1):
+        raise CliError("grid options out of range: --states >= 2, 0 < --step-angle-step < 0.5 rad, "
+                       "0 < --torque-step <= 1 N m")
+    grid = PlanarGridSpec(n_states=args.states, step_angle_step=args.step_angle_step,
+                          torque_step=args.torque_step)
+    return get_problem(args.model, grid=grid)
+
+
+def _library(args):
+    from .paths import default_policy_dir
+    from .policy import PolicyFileError, PolicyLibrary
+    _check_model(args)
+    directory = Path(args.policies) if args.policies else default_policy_dir(args.model)
+    try:
+        return PolicyLibrary.load(directory)
+    except PolicyFileError as e:
+        raise CliError(f"cannot load policies: {e}", EXIT_FAILED) from None
+
+
+def cmd_solve(args):
+    from .design import design_library
+    from .dp.solver import SolverOptions
+    from .problems import PAPER_VELOCITIES
+    velocities = args.velocities or list(PAPER_VELOCITIES)
+    if any(v <= 0 for v in velocities):
+        raise CliError("velocities must be positive (m/s)")
+    problem = _problem(args)
+    opts = SolverOptions(discount=args.discount, method=args.method)
+    pols, timings = design_library(problem, velocities, args.out, opts, progress=not args.quiet)
+    print(f"transition table: {timings['table_seconds']:.2f} s; "
+          f"solves: {sum(timings['solve_seconds']):.2f} s for {len(pols)} policies; wrote {args.out}")
+    return 0
+
+
+def _equilibrium_rows(lib):
+    rows = []
+    for p in sorted(lib.policies, key=lambda p: p.v):
+        e = p.equilibrium
+        rows.append({"v": p.v, "top_pitch_rate": e["top_pitch_rate"], "step_angle": e["step_angle"],
+                     "ankle_torque": e["ankle_torque"], "step_time": e["step_time"],
+                     "forward_speed": e["forward_speed"]})
+    return rows
+
+
+def cmd_equilibria(args):
+    rows = _equilibrium_rows(_library(args))
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    from .problems import PAPER_PLANAR_EQUILIBRIA, PAPER_VELOCITIES
+    paper = dict(zip(PAPER_VELOCITIES, PAPER_PLANAR_EQUILIBRIA)) if args.model == "planar" else {}
+    print(f"{'v':>6} {'TOP rate':>9} {'paper':>6} {'step':>6} {'torque':>7} {'T':>6} {'speed':>6}")
+    for r in rows:
+        pp = paper.get(r["v"])
+        print(f"{r['v']:6.2f} {r['top_pitch_rate']:9.3f} {pp if pp is not None else float('nan'):6.2f} "
+              f"{r['step_angle']:6.3f} {r['ankle_torque']:7.3f} {r['step_time']:6.3f} {r['forward_speed']:6.3f}")
+    return 0
+
+
+def cmd_stepmap(args):
+    from walker_sim.models import planar
+    _check_model(args)
+    st = _assignments(args.state, ("pitch_rate",), "state")
+    ac = _assignments(args.action, ("step_angle", "ankle_torque"), "action")
+    r = planar.step_map(st["pitch_rate"], ac["step_angle"], ac["ankle_torque"])
+    fell = bool(r.fell)
+    out = {"next_state": {"pitch_rate": None if fell else float(r.next_pitch_rate)},
+           "step_time": None if fell else float(r.step_time),
+           "fell": fell, "reason": planar.REASONS[int(r.reason)]}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(out)
+    return 0
+
+
+def _schedule_run(args):
+    from .closed_loop import run_schedule, settle_table
+    lib = _library(args)
+    try:
+        for v in args.schedule:
+            lib.by_v(v)
+    except KeyError as e:
+        raise CliError(f"{e.args[0]}; the schedule names policies by their design v") from None
+    run = run_schedule(lib, args.schedule, args.hold, initial_pitch_rate=args.initial_pitch_rate)
+    return lib, run, settle_table(run)
+
+
+def cmd_simulate(args):
+    from .closed_loop import format_settle_table
+    _lib, run, rows = _schedule_run(args)
+    if args.json:
+        print(json.dumps({"fell": run.fell, "fall_reason": run.fall_reason, "segments": rows,
+                          "tops": {"time": run.top_time.tolist(),
+                                   "pitch_rate": run.top_pitch_rate.tolist(),
+                                   "desired_pitch_rate": run.desired_pitch_rate.tolist(),
+                                   "step_angle": run.step_angle.tolist(),
+                                   "ankle_torque": run.ankle_torque.tolist()}}))
+    else:
+        print(format_settle_table(rows))
+        if run.fell:
+            print(f"the walker fell: {run.fall_reason}")
+    return 1 if run.fell else 0
+
+
+def cmd_plot(args):
+    from . import figures
+    from .closed_loop import format_settle_table
+    lib, run, rows = _schedule_run(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = figures.planar_figures(lib, run, out)
+    table = format_settle_table(rows)
+    (out / "fig6_settle_table.md").write_text(table + "\n")
+    print(table)
+    for w in written:
+        print(f"wrote {w}")
+    return 0
+
+
+def cmd_plot_bag(args):
+    try:
+        from walker_sim.bagplot import plot_bag
+    except ImportError as e:  # pragma: no cover - packaging error
+        raise CliError(f"bag plotting is unavailable: {e}", EXIT_FAILED) from None
+    if not Path(args.bag).exists():
+        raise CliError(f"no such bag: {args.bag}")
+    summary = plot_bag(args.bag, args.out, namespace=args.namespace)
+    print(json.dumps(summary, indent=2, default=str))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="walker_dp", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def model_arg(sp):
+        sp.add_argument("--model", default="planar", help="walker model (planar)")
+
+    def grid_args(sp):
+        sp.add_argument("--states", type=int, default=301,
+                        help="pitch-rate grid points over [0, 3] rad/s (default 301)")
+        sp.add_argument("--step-angle-step", type=float, default=0.01,
+                        help="step-angle resolution in rad over (0, 1) (default 0.01)")
+        sp.add_argument("--torque-step", type=float, default=0.05,
+                        help="ankle-torque resolution in N m over [-1, 1] (default 0.05)")
+
+    def policies_arg(sp):
+        sp.add_argument("--policies", help="policy directory (default: the shipped policies/<model>)")
+
+    def schedule_args(sp):
+        from .closed_loop import FIG6_HOLD, FIG6_SCHEDULE
+        sp.add_argument("--schedule", type=_floats, default=list(FIG6_SCHEDULE),
+                        help="design velocities v (m/s) of the policies to switch through, "
+                             "comma-separated (default: the paper's Fig. 6: 2.5,1,5,0.75,10,2.5)")
+        sp.add_argument("--hold", type=float, default=FIG6_HOLD, help="seconds per schedule entry (default 5)")
+        sp.add_argument("--initial-pitch-rate", type=float, default=0.0,
+                        help="TOP pitch rate at t = 0 in rad/s, [0, 3] (default 0: standing)")
+
+    s = sub.add_parser("solve", help="solve policies and write them with index.json")
+    model_arg(s)
+    grid_args(s)
+    s.add_argument("--velocities", type=_floats, help="desired velocities v in m/s (default: the paper's 15)")
+    s.add_argument("--discount", type=float, default=0.99, help="discount per step (default 0.99)")
+    s.add_argument("--method", choices=("policy_iteration", "value_iteration"), default="policy_iteration")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_solve)
+
+    e = sub.add_parser("equilibria", help="closed-loop equilibria of the policies")
+    model_arg(e)
+    policies_arg(e)
+    e.add_argument("--json", action="store_true", help="print a JSON list")
+    e.set_defaults(func=cmd_equilibria)
+
+    m = sub.add_parser("stepmap", help="one TOP-to-TOP step of the model")
+    model_arg(m)
+    m.add_argument("--state", nargs="+", default=[], metavar="NAME=VALUE", help="pitch_rate=X (rad/s)")
+    m.add_argument("--action", nargs="+", default=[], metavar="NAME=VALUE",
+                   help="step_angle=P (rad, (0,1)) ankle_torque=T (N m, [-1,1])")
+    m.add_argument("--json", action="store_true")
+    m.set_defaults(func=cmd_stepmap)
+
+    si = sub.add_parser("simulate", help="offline closed loop over a velocity schedule")
+    model_arg(si)
+    policies_arg(si)
+    schedule_args(si)
+    si.add_argument("--json", action="store_true")
+    si.set_defaults(func=cmd_simulate)
+
+    pl = sub.add_parser("plot", help="write the paper's figures as PNG")
+    model_arg(pl)
+    policies_arg(pl)
+    schedule_args(pl)
+    pl.add_argument("--out", required=True, help="output directory for the PNG files")
+    pl.set_defaults(func=cmd_plot)
+
+    pb = sub.add_parser("plot-bag", help="Fig. 6-style figure from a recorded bag")
+    pb.add_argument("bag", help="bag directory (or .mcap file)")
+    pb.add_argument("--out", required=True, help="output PNG path")
+    pb.add_argument("--namespace", default="", help="namespace of the walker topics in the bag")
+    pb.set_defaults(func=cmd_plot_bag)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except CliError as e:
+        print(f"walker_dp: error: {e}", file=sys.stderr)
+        return e.code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,99 @@
+"""The paper's figures for the planar walker (Figs. 3-6), drawn with matplotlib (Agg)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .equilibrium import planar_return_map  # noqa: E402
+
+
+def _policy_curves(lib, n=601):
+    x = np.linspace(0.0, 3.0, n)
+    for p in sorted(lib.policies, key=lambda p: p.v):
+        r, acts = planar_return_map(p, x)
+        yield p, x, acts, r
+
+
+def _law_figure(lib, key, ylabel, title, path):
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    cmap = plt.get_cmap("viridis")
+    pols = sorted(lib.policies, key=lambda p: p.v)
+    for i, (p, x, acts, _r) in enumerate(_policy_curves(lib)):
+        style = dict(color="red", ls="--", lw=2) if abs(p.v - 2.5) < 1e-9 else \
+            dict(color=cmap(i / max(1, len(pols) - 1)), lw=1)
+        ax.plot(x, acts[key], label=f"v={p.v:g}", **style)
+        e = p.equilibrium
+        ax.plot(e["top_pitch_rate"], e[key], "ko", ms=4)
+    ax.set_xlabel("TOP pitch angular velocity (rad/s)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=6, ncol=3)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def fig_return_maps(lib, path):
+    fig, ax = plt.subplots(figsize=(6, 6))
+    cmap = plt.get_cmap("viridis")
+    pols = sorted(lib.policies, key=lambda p: p.v)
+    for i, (p, x, _acts, r) in enumerate(_policy_curves(lib)):
+        style = dict(color="red", ls="--", lw=2) if abs(p.v - 2.5) < 1e-9 else \
+            dict(color=cmap(i / max(1, len(pols) - 1)), lw=1)
+        ax.plot(x, r.next_pitch_rate, label=f"v={p.v:g}", **style)
+        e = p.equilibrium
+        ax.plot(e["top_pitch_rate"], e["top_pitch_rate"], "ko", ms=4)
+    ax.plot([0, 3], [0, 3], "k:", lw=1, label="x = y")
+    ax.set_xlim(0, 3)
+    ax.set_ylim(0, 3)
+    ax.set_xlabel("TOP pitch angular velocity, step k (rad/s)")
+    ax.set_ylabel("TOP pitch angular velocity, step k+1 (rad/s)")
+    ax.set_title("Fig. 5: return maps, planar compass gait")
+    ax.legend(fontsize=6, ncol=2)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def fig_schedule(run, path, title="Fig. 6: velocity switching, planar compass gait"):
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    a1.step(run.top_time, run.desired_pitch_rate, "k--", where="post", label="desired")
+    a1.plot(run.top_time, run.top_pitch_rate, "r-", marker=".", label="actual")
+    a1.set_ylabel("TOP pitch rate (rad/s)")
+    a1.legend(loc="lower right")
+    a1.grid(alpha=0.3)
+    a1.set_title(title)
+    a2.step(run.top_time, run.step_angle, "r--", where="post", label="step angle (rad)")
+    a2.step(run.top_time, run.ankle_torque, "b-", where="post", label="ankle torque (N m)")
+    a2.set_xlabel("time (s)")
+    a2.set_ylabel("command")
+    a2.legend(loc="lower right")
+    a2.grid(alpha=0.3)
+    for t0, _t1, _v in run.segments[1:]:
+        for a in (a1, a2):
+            a.axvline(t0, color="0.7", lw=0.8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def planar_figures(lib, run, out_dir) -> list:
+    out = Path(out_dir)
+    return [
+        _law_figure(lib, "step_angle", "step angle (rad)",
+                    "Fig. 3: step angle control laws, planar compass gait", out / "fig3_step_angle.png"),
+        _law_figure(lib, "ankle_torque", "ankle torque (N m)",
+                    "Fig. 4: ankle torque control laws, planar compass gait", out / "fig4_ankle_torque.png"),
+        fig_return_maps(lib, out / "fig5_return_maps.png"),
+        fig_schedule(run, out / "fig6_velocity_switching.png"),
+    ]
