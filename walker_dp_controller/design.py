@@ -21,7 +21,7 @@ def design_policy(problem, table, terms, v: float, options: SolverOptions = Solv
         state_axes=table.state_grid.axes, action_names=problem.action_names,
         actions={n: acts[:, i] for i, n in enumerate(problem.action_names)},
         value=values,
-        metadata={"params": problem.params.to_dict(), "weights": problem.weights.to_dict(),
+        metadata={"params": problem.params.to_dict(), "weights": problem.weights_dict(),
                   "discount": options.discount, "grid": problem.grid.to_dict(),
                   "solver": {"method": options.method, "iterations": int(iterations)},
                   "fail_cost": options.fail_cost})

@@ -16,7 +16,8 @@ velocity of the cost), model ``params``, cost ``weights``, ``discount``, the
 ``grid`` resolution, the closed-loop ``equilibrium`` and ``content_sha256``:
 the SHA-256 of every array's name, dtype, shape and bytes in sorted order and
 of the metadata without that key.  A directory of policies also has
-``index.json`` listing every file with its whole-file SHA-256.  Anything that
+``index.json`` listing every file with its whole-file SHA-256 and a readable
+copy of its metadata.  Anything that
 does not match is refused with :class:`PolicyFileError`, naming the file and
 the reason.
 """
@@ -195,7 +196,7 @@ def write_index(directory, policies) -> Path:
     entries = []
     for pol, sha in sorted(policies, key=lambda ps: ps[0].v):
         entries.append({"file": policy_filename(pol.v), "v": pol.v, "sha256": sha,
-                        "equilibrium": pol.equilibrium})
+                        "metadata": pol.metadata})
     model = policies[0][0].model if policies else ""
     index = {"format_version": FORMAT_VERSION, "model": model, "policies": entries}
     path = directory / INDEX_NAME

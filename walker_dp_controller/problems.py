@@ -73,6 +73,11 @@ class PlanarProblem:
                     "swing": costs.swing_term(phi, t),
                     "speed": costs.step_speed(phi, t, self.params.leg_length)}
 
+    def weights_dict(self) -> dict:
+        """The weights of equation (3) (the torso weight does not enter it)."""
+        w = self.weights
+        return {"torque": w.torque, "swing": w.swing, "velocity": w.velocity}
+
     def cost(self, terms: dict, v: float):
         w = self.weights
         return (w.torque * terms["torque"] + w.swing * terms["swing"]
