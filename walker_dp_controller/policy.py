@@ -258,9 +258,53 @@ class PolicyLibrary:
         i = int(np.argmin(np.abs(self.speeds - speed)))
         return i, self.policies[i]
 
+    def blend(self, speed: float) -> "BlendedPolicy":
+        """A control law for any forward speed (m/s) inside the library's range.
+
+        The actions of the two policies whose equilibrium speeds bracket
+        ``speed`` are mixed linearly in speed; outside the range the end
+        policy is used.  (Beyond the paper: it tracks a continuum of speeds.)
+        """
+        if not np.isfinite(speed):
+            raise ValueError(f"speed must be finite, got {speed!r}")
+        s = self.speeds
+        if speed <= s[0] or len(s) == 1:
+            return BlendedPolicy(self.policies[0], self.policies[0], 0.0, float(speed))
+        if speed >= s[-1]:
+            return BlendedPolicy(self.policies[-1], self.policies[-1], 0.0, float(speed))
+        i = int(np.searchsorted(s, speed) - 1)
+        w = float((speed - s[i]) / (s[i + 1] - s[i]))
+        return BlendedPolicy(self.policies[i], self.policies[i + 1], w, float(speed))
+
     def by_v(self, v: float) -> PolicyTable:
         """The policy designed with desired velocity ``v`` in the cost (m/s)."""
         for p in self.policies:
             if abs(p.v - v) < 1e-9:
                 return p
         raise KeyError(f"no policy with v = {v} (have {[p.v for p in self.policies]})")
+
+
+@dataclass
+class BlendedPolicy:
+    """Actions ``(1 - w) a_lo(x) + w a_hi(x)`` of two neighbouring policies."""
+
+    lo: PolicyTable
+    hi: PolicyTable
+    weight: float
+    speed: float  # commanded forward speed, m/s
+
+    @property
+    def action_names(self):
+        return self.lo.action_names
+
+    @property
+    def v(self) -> float:
+        return (1 - self.weight) * self.lo.v + self.weight * self.hi.v
+
+    def lookup(self, state) -> dict:
+        a, b = self.lo.lookup(state), self.hi.lookup(state)
+        return {k: (1 - self.weight) * a[k] + self.weight * b[k] for k in a}
+
+    def action(self, *state) -> tuple:
+        out = self.lookup(np.asarray(state, dtype=float))
+        return tuple(float(out[k]) for k in self.action_names)
