@@ -34,6 +34,7 @@ bench: $(STAMP)
 
 policies: $(STAMP)
 	$(VENV)/bin/walker_dp solve --model planar --out policies/planar
+	$(VENV)/bin/walker_dp solve-stand --out policies/planar_stand
 
 figures: $(STAMP)
 	$(VENV)/bin/walker_dp plot --model planar --out docs/figures

@@ -105,6 +105,17 @@ def cmd_solve(args):
     return 0
 
 
+def cmd_solve_stand(args):
+    from .standing import StandingSpec, design_standing_law, save_standing_law
+    import time
+    t0 = time.perf_counter()
+    table = design_standing_law(StandingSpec())
+    save_standing_law(table, args.out)
+    print(f"standing law: {time.perf_counter() - t0:.2f} s "
+          f"({table.metadata['solver']['iterations']} policy iterations); wrote {args.out}")
+    return 0
+
+
 def _equilibrium_rows(lib):
     rows = []
     for p in sorted(lib.policies, key=lambda p: p.v):
@@ -183,6 +194,16 @@ def cmd_plot(args):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     written = figures.planar_figures(lib, run, out)
+    from .standing import load_standing_law, run_walk_stop_stand
+    try:
+        law = load_standing_law()
+    except Exception as e:  # noqa: BLE001 - the figure is optional, say why it is missing
+        print(f"no standing law ({e}); skipping the stop/stand figure", file=sys.stderr)
+    else:
+        ss = run_walk_stop_stand(lib.policies[-1], law, resume_policy=lib.by_v(2.5) if any(
+            p.v == 2.5 for p in lib.policies) else lib.policies[0], slow_policy=lib.policies[0],
+            walk_for=5.0, stand_for=60.0, walk_again=8.0, record_every=5)
+        written.append(figures.fig_stop_stand(ss, out / "fig_stop_stand.png"))
     table = format_settle_table(rows)
     (out / "fig6_settle_table.md").write_text(table + "\n")
     print(table)
@@ -240,6 +261,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_solve)
+
+    ss = sub.add_parser("solve-stand", help="solve the 1 ms standing law (planar walker) and write it")
+    ss.add_argument("--out", required=True, help="output directory (shipped: policies/planar_stand)")
+    ss.set_defaults(func=cmd_solve_stand)
 
     e = sub.add_parser("equilibria", help="closed-loop equilibria of the policies")
     model_arg(e)

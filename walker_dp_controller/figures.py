@@ -97,3 +97,33 @@ def planar_figures(lib, run, out_dir) -> list:
         fig_return_maps(lib, out / "fig5_return_maps.png"),
         fig_schedule(run, out / "fig6_velocity_switching.png"),
     ]
+
+
+def fig_stop_stand(run, path, title="Walk, stop, stand 60 s, walk again (planar, 1 ms standing law)"):
+    """Stance pitch, pitch rate and ankle torque of a walk -> stop -> stand -> walk run."""
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    a1, a2, a3 = axes
+    a1.plot(run.t, run.theta, "k-", lw=0.8)
+    a1.set_ylabel("stance pitch (rad)")
+    a1.set_title(title)
+    a2.plot(run.t, run.omega, "r-", lw=0.8)
+    if run.tops:
+        tt, xx, dd = zip(*run.tops)
+        a2.plot(tt, xx, "r.", ms=4, label="TOP pitch rate")
+        a2.step(tt, dd, "k--", where="post", lw=1, label="desired TOP rate")
+        a2.legend(loc="upper right", fontsize=8)
+    a2.set_ylabel("pitch rate (rad/s)")
+    a3.plot(run.t, run.torque, "b-", lw=0.8)
+    a3.set_ylabel("ankle torque (N m)")
+    a3.set_xlabel("time (s)")
+    for a in axes:
+        a.grid(alpha=0.3)
+        for t, c in ((run.stop_time, "orange"), (run.rest_time, "green"), (run.resume_time, "purple")):
+            if np.isfinite(t):
+                a.axvline(t, color=c, lw=1)
+    a1.text(0.01, 0.05, "orange: stopping step, green: at rest, purple: walk again",
+            transform=a1.transAxes, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

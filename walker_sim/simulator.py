@@ -27,13 +27,14 @@ from .models import planar
 from .models.planar import PlanarParams
 
 TICK_NS = 1_000_000  # 1 ms in nanoseconds
+STAND_LIMIT = 0.6    # rad: |theta| beyond this while standing is a fall ('lost_balance')
 
 
 @dataclass
 class Event:
     """Something that happened inside a tick."""
 
-    kind: str              # 'top', 'touchdown' or 'fall'
+    kind: str              # 'top', 'touchdown', 'stand' or 'fall'
     time: float            # s of sim time (exact, not on the 1 ms grid)
     step: int              # step index: number of TOPs since reset (first TOP is 0)
     pitch_rate: float      # rad/s at the event
@@ -83,7 +84,9 @@ class Simulator:
         self.last_top_time = 0.0
         self.last_top_rate = float(pitch_rate)
         self.last_step_time = float("nan")
-        self.distance = 0.0
+        self.mode = "walk"           # 'walk', 'stopping' (last step before standing) or 'stand'
+        self.low_level = None        # callable (theta, omega) -> ankle torque, run every tick in 'stand'
+        self._pending_law = None
 
     @property
     def time(self) -> float:
@@ -109,6 +112,48 @@ class Simulator:
         self.step_angle = float(step_angle)
         self.ankle_torque = float(ankle_torque)
         self.awaiting_action = False
+
+    def request_stop(self, step_angle: float, ankle_torque: float, law) -> None:
+        """Take this last step, then hand the ankle to ``law`` every 1 ms from touchdown on.
+
+        ``law(theta, omega) -> ankle torque`` (N m, saturated by the caller's
+        law) is the low-level standing controller; no TOP events occur while
+        standing.  Call at a TOP (like :meth:`set_action`).
+        """
+        if not callable(law):
+            raise ValueError("the standing law must be callable (theta, omega) -> torque")
+        self.set_action(step_angle, ankle_torque)
+        self._pending_law = law
+        self.mode = "stopping"
+
+    def resume_walking(self, step_angle: float, ankle_torque: float) -> Event:
+        """Leave 'stand': the current state is treated as a TOP and this step starts now.
+
+        Returns the 'top' event of the new step (the pitch rate is the current one).
+        """
+        if self.mode != "stand":
+            raise ValueError(f"resume_walking needs mode 'stand', the walker is in {self.mode!r}")
+        self.set_action(step_angle, ankle_torque)
+        self.mode = "walk"
+        self.low_level = None
+        self.phase = 1
+        self.step += 1
+        self.last_top_time = self.time
+        self.last_top_rate = self.omega
+        return Event("top", self.time, self.step, self.omega)
+
+    def _stand_tick(self, events: list) -> list:
+        """One 1 ms tick under the low-level law: torque from the state at the tick start."""
+        p = self.params
+        tau = float(self.low_level(self.theta, self.omega))
+        self.ankle_torque = max(-p.max_ankle_torque, min(p.max_ankle_torque, tau))
+        h = p.dt - self.offset
+        self.theta, self.omega = self._rk4(self.theta, self.omega, h)
+        self.offset += h
+        if abs(self.theta) > STAND_LIMIT:
+            self._fall("lost_balance", events)
+        self._finish_tick()
+        return events
 
     def hip_state(self) -> HipState:
         p = self.params
@@ -171,6 +216,8 @@ class Simulator:
             self._finish_tick()
             return events
         p = self.params
+        if self.mode == "stand":
+            return self._stand_tick(events)
         if self.theta == 0.0 and self.omega == 0.0 and self.ankle_torque == 0.0 and self.phase == 1:
             # balanced at TOP with no torque: time passes, nothing moves
             self._finish_tick()
@@ -190,8 +237,16 @@ class Simulator:
                     self.foot_x += 2.0 * p.leg_length * math.sin(0.5 * self.step_angle)
                     self.phase = 2
                     events.append(Event("touchdown", self.time, self.step, self.omega))
+                    if self.mode == "stopping":
+                        self.mode = "stand"
+                        self.low_level, self._pending_law = self._pending_law, None
+                        events.append(Event("stand", self.time, self.step, self.omega))
+                        if self.offset < p.dt - 1e-15:
+                            return self._stand_tick(events)
+                        self._finish_tick()
+                        return events
                     continue
-                if om1 < 0.0 or th1 < -1e-12:
+                if om1 < 0.0:
                     self.theta, self.omega = th1, om1
                     self.offset += h
                     self._fall(planar.REASONS[planar.FELL_BACK], events)
