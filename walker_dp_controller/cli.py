@@ -212,6 +212,13 @@ def cmd_plot(args):
     return 0
 
 
+def cmd_compare(args):
+    from .compare import compare, format_comparison
+    lib = _library(args)
+    print(format_comparison(compare(lib)))
+    return 0
+
+
 def cmd_plot_bag(args):
     try:
         from walker_sim.bagplot import plot_bag
@@ -293,6 +300,11 @@ def build_parser() -> argparse.ArgumentParser:
     schedule_args(pl)
     pl.add_argument("--out", required=True, help="output directory for the PNG files")
     pl.set_defaults(func=cmd_plot)
+
+    cp = sub.add_parser("compare", help="DP tables vs gain-scheduled linear laws vs LQR, same scenarios")
+    model_arg(cp)
+    policies_arg(cp)
+    cp.set_defaults(func=cmd_compare)
 
     pb = sub.add_parser("plot-bag", help="Fig. 6-style figure from a recorded bag")
     pb.add_argument("bag", help="bag directory (or .mcap file)")
