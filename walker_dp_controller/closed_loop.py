@@ -73,17 +73,18 @@ def run_schedule(library, schedule=FIG6_SCHEDULE, hold=FIG6_HOLD, params=PlanarP
 def settle_table(run: ClosedLoopRun, tol: float = SETTLE_TOL) -> list:
     """Per segment: steps to settle and the achieved forward speed once settled.
 
-    Steps to settle = the number of TOPs after the switch before the TOP pitch
-    rate enters, and then stays within, ``tol`` of the active policy's
-    equilibrium until the end of the segment (None if it never settles).
+    Steps to settle = the number of steps taken with the new policy (counted
+    from the first TOP it answers) until the TOP pitch rate enters, and then
+    stays within, ``tol`` of its equilibrium until the end of the segment
+    (None if it never settles).
     The speed is hip distance over time between the settled TOP and the last
     TOP of the segment.
     """
     out = []
     for (t0, t1, v) in run.segments:
         sel = np.nonzero((run.top_time >= t0) & (run.top_time < t1))[0]
-        # TOPs after the switch: exclude a TOP exactly at the switch instant (the first answer)
-        after = sel[run.top_time[sel] > t0] if t0 > 0 else sel[1:]
+        # sel[0] is the TOP at which the new policy first acts; count the TOPs after it
+        after = sel[1:]
         desired = run.desired_pitch_rate[sel[0]] if sel.size else np.nan
         within = np.abs(run.top_pitch_rate[after] - desired) <= tol
         steps = None
