@@ -1,0 +1,126 @@
+"""walker_demo --fast end to end, and its analysis on hand-made runs.
+
+The demo runs once per module (ROS_DOMAIN_ID 71) in a tmp dir: recorder,
+controller and simulator as separate processes, the paper's schedule in
+lockstep.  The bag is read back with rosbags, independently of the recorder
+and of the demo's own accounting.
+"""
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import subprocess
+
+import pytest
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+
+from ros_procs import exe, ros_env
+from walker_dp_controller.demo import (PAPER_SCHEDULE, Segment, Step, analyse, find_switches,
+                                       format_table, plan)
+from walker_dp_controller.paths import default_policy_dir
+from walker_dp_controller.policy import PolicyLibrary
+
+HAVE_RECORDER = importlib.util.find_spec("walker_sim.record_node") is not None
+HAVE_BAGPLOT = importlib.util.find_spec("walker_sim.bagplot") is not None
+SETTLE_STEPS = 12          # the slowest switch (to v = 10) takes 11 TOPs
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("demo")
+    env = ros_env(71, tmp / "ros_log")
+    argv = [exe("walker_demo"), "--fast", "--domain-id", "71", "--name", "run",
+            "--bags-dir", str(tmp / "bags"), "--summary", str(tmp / "summary.json"),
+            "--log-dir", str(tmp / "logs")]
+    if not HAVE_RECORDER:
+        argv.append("--no-record")
+    proc = subprocess.run(argv, cwd=tmp, env=env, capture_output=True, text=True, timeout=240)
+    summary = json.loads((tmp / "summary.json").read_text()) \
+        if (tmp / "summary.json").exists() else {}
+    return proc, summary, tmp
+
+
+def test_demo_walks_the_schedule(demo):
+    proc, summary, tmp = demo
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    segs = summary["segments"]
+    assert [s["v"] for s in segs] == list(PAPER_SCHEDULE)
+    assert summary["error"] is None
+    assert summary["sim_time_s"] >= 5.0 * len(PAPER_SCHEDULE)
+    assert all(code == 0 for code in summary["exit_codes"].values()), summary["exit_codes"]
+    for s in segs:
+        assert s["complete"] and s["settled"], s
+        assert s["steps_to_settle"] <= SETTLE_STEPS, s
+        assert abs(s["final_top_rate"] - s["desired_top_rate"]) <= 0.03, s
+        assert abs(s["mean_speed"] - s["commanded_speed"]) <= 0.05, s
+    # from standing: the first segment needs a few steps, a switch to the same speed none
+    assert segs[0]["steps_to_settle"] >= 2
+    assert "| t (s) |" in proc.stdout and "steps to settle" in proc.stdout
+
+
+@pytest.mark.skipif(not HAVE_RECORDER, reason="walker_sim.record_node (walker_record) is not "
+                                              "installed yet: the demo ran with --no-record")
+def test_demo_bag_holds_every_sim_message(demo):
+    proc, summary, tmp = demo
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    bag = tmp / "bags" / "run"
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    counts, last_status = {}, None
+    with Reader(bag) as reader:
+        for conn, _t, raw in reader.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic == "/status":
+                last_status = ts.deserialize_cdr(raw, conn.msgtype)
+    assert last_status is not None
+    values = {kv.key: kv.value for kv in last_status.values}
+    assert values["state"] == "stopped"               # the sim's final status is in the bag
+    published = {k[len("count:"):]: int(v) for k, v in values.items() if k.startswith("count:")}
+    assert set(published) == {"/hip_state", "/clock", "/top", "/status", "/markers"}
+    assert {t: counts.get(t, 0) for t in published} == published
+    assert published["/hip_state"] >= 30_000           # 30 s of sim time at 1 kHz
+    assert counts["/step_command"] == published["/top"]  # one answer per TOP
+    assert counts["/cmd_vel"] >= len(PAPER_SCHEDULE)
+    assert summary["bag_complete"] is True
+    if HAVE_BAGPLOT:
+        png = tmp / "bags" / "run" / "fig6.png"
+        assert png.stat().st_size > 10_000
+        assert summary["figure"] == str(png)
+
+
+def _steps(rates, phi=0.5, dt=0.5):
+    return [Step(int(i * dt * 1e9), r, phi, 0.3) for i, r in enumerate(rates)]
+
+
+def test_analyse_counts_steps_to_settle_and_speed():
+    seg = [Segment(0.0, 2.5, 1.0, 1.0, switch_top=0), Segment(2.0, 1.0, 0.6, 0.5, switch_top=4)]
+    steps = _steps([0.0, 0.7, 0.98, 1.01, 1.0, 0.7, 0.52, 0.5, 0.49])
+    a, b = analyse(seg, steps, leg_length=1.0)
+    assert a.result["steps_to_settle"] == 2 and a.result["settled"]
+    assert b.result["steps_to_settle"] == 2 and b.result["final_top_rate"] == 0.49
+    # step length 2 sin(0.25) every 0.5 s
+    assert math.isclose(a.result["mean_speed"], 2 * math.sin(0.25) / 0.5)
+    assert "| 2 | 1 | 0.600 | 0.500 | 0.490 | 2 |" in format_table([a, b])
+
+
+def test_analyse_reports_a_segment_that_never_settles():
+    seg = [Segment(0.0, 2.5, 1.0, 1.0, switch_top=0)]
+    (a,) = analyse(seg, _steps([0.0, 0.5, 0.8, 0.9, 0.95]), leg_length=1.0)
+    assert not a.result["settled"] and a.result["steps_to_settle"] is None
+    assert "not settled" in format_table([a])
+    (b,) = analyse([Segment(0.0, 2.5, 1.0, 1.0)], _steps([0.0]), leg_length=1.0)
+    assert b.result == {"complete": False}
+
+
+def test_a_late_switch_is_found_from_the_commands():
+    """The switch TOP is the first one answered with the new policy's actions."""
+    lib = PolicyLibrary.load(default_policy_dir("planar"))
+    a, b = plan(lib, [2.5, 1.0], 5.0)
+    rates = [0.0, 0.85, 0.99, 1.04, 1.05, 1.05, 0.9, 0.7]
+    steps = [Step(i * 500_000_000, r) for i, r in enumerate(rates)]
+    for k, st in enumerate(steps):
+        st.step_angle, st.ankle_torque = (a.policy if k < 6 else b.policy).action(st.pitch_rate)
+    a.switch_top, b.switch_top = 0, 4          # sent for TOP 4, reached the controller at TOP 6
+    find_switches([a, b], steps)
+    assert (a.switch_top, b.switch_top) == (0, 6)

@@ -1,0 +1,588 @@
+"""walker_demo: the paper's Fig. 6 run on the real ROS 2 nodes, recorded to a bag.
+
+Starts ``walker_record``, ``walker_dp_controller`` and ``walker_sim`` as
+separate processes (the executables next to this one), waits until they have
+found each other, then walks from standing through a ``cmd_vel`` schedule:
+the speeds of the policies designed with v = 2.5, 1, 5, 0.75, 10, 2.5 m/s,
+each held 5 s of sim time.  Each cmd_vel is the equilibrium forward speed of
+that policy, from the library.  At the end it prints one row per segment,
+stops everything (SIGINT, wait, then SIGTERM, SIGKILL), checks that the bag
+holds every message the sim published, and draws the figure from the bag.
+
+A switch is meant to take effect at the first TOP at or after the segment's
+start: the demo sends the cmd_vel one step ahead, when the step that ends
+past the boundary has been commanded (its end predicted with the model's
+step map), so that the switch TOP does not depend on process timing.  Should
+it still reach the controller late, the commands show where the new policy
+took over, and the table counts from there.
+
+The analysis (:func:`analyse`, :func:`find_switches`, :func:`format_table`)
+is pure; :func:`walk` owns the processes and the ROS node.
+
+Usage::
+
+    walker_demo [--fast] [--schedule 2.5,1,5,0.75,10,2.5] [--hold 5]
+                [--name NAME] [--bags-dir bags] [--figure PNG] [--summary JSON]
+                [--log-dir DIR] [--domain-id N] [--no-record] [--max-factor X]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+
+PAPER_SCHEDULE = (2.5, 1.0, 5.0, 0.75, 10.0, 2.5)
+SETTLE_TOLERANCE = 0.03      # rad/s, TOP pitch rate band around the policy's equilibrium
+
+
+# -- the analysis (pure) ---------------------------------------------------------------
+@dataclass
+class Step:
+    """One TOP and the command that answered it."""
+
+    stamp_ns: int
+    pitch_rate: float                 # rad/s at this TOP
+    step_angle: float | None = None   # rad, commanded at this TOP
+    ankle_torque: float | None = None
+
+
+@dataclass
+class Segment:
+    start_s: float                    # sim time the segment starts
+    v: float                          # m/s, the policy's design velocity
+    speed: float                      # m/s, commanded (the policy's equilibrium speed)
+    desired_rate: float               # rad/s, the policy's equilibrium TOP pitch rate
+    switch_top: int | None = None     # index of the first TOP answered by this segment's policy
+    result: dict = field(default_factory=dict)
+    policy: object = field(default=None, repr=False)   # the PolicyTable (to find the switch)
+
+
+def find_switches(segments: list, steps: list) -> None:
+    """Set each segment's ``switch_top`` to the first TOP its policy answered.
+
+    A segment's speed is sent one step ahead, but on a busy machine it can
+    reach the controller a step or two late: the commands themselves say
+    which TOP got the new policy's actions (the policy's table at that TOP's
+    pitch rate).  Segments without a policy keep the planned ``switch_top``.
+    """
+    for i, seg in enumerate(segments[1:], start=1):
+        if seg.policy is None or seg.switch_top is None or seg.policy is segments[i - 1].policy:
+            continue
+        for k in range(seg.switch_top, len(steps)):   # never earlier: it was sent for this TOP
+            st = steps[k]
+            if st.step_angle is None:
+                continue
+            phi, tau = seg.policy.action(st.pitch_rate)
+            if math.isclose(phi, st.step_angle, abs_tol=1e-9) and \
+                    math.isclose(tau, st.ankle_torque, abs_tol=1e-9):
+                seg.switch_top = k
+                break
+
+
+def analyse(segments: list, steps: list, leg_length: float,
+            tolerance: float = SETTLE_TOLERANCE) -> list:
+    """Fill each segment's ``result`` from the TOPs and commands of the run.
+
+    The TOPs that result from a segment's commands are ``switch_top + 1 ..
+    next switch_top``.  ``steps_to_settle`` counts the TOPs after the switch
+    until the TOP pitch rate stays within ``tolerance`` of the policy's
+    equilibrium (None if it never does); ``mean_speed`` is the distance
+    walked over the settled steps (step length ``2 l sin(phi / 2)``) divided
+    by their time, or over all the segment's steps if it never settles.
+    """
+    from walker_sim.models.planar import PlanarParams, forward_speed
+    params = PlanarParams(leg_length=leg_length)
+    out = []
+    for i, seg in enumerate(segments):
+        s = seg.switch_top
+        e = segments[i + 1].switch_top if i + 1 < len(segments) else len(steps) - 1
+        if s is None or e is None or e <= s or e >= len(steps):
+            seg.result = {"complete": False}
+            out.append(seg)
+            continue
+        rates = [steps[k].pitch_rate for k in range(s, e + 1)]
+        within = [abs(r - seg.desired_rate) <= tolerance for r in rates]
+        j = None
+        for k in range(len(rates) - 1, -1, -1):
+            if not within[k]:
+                break
+            j = k
+        settled = j is not None
+        first = s + (j if settled else 0)
+        first = min(first, e - 1)                    # at least one step to average over
+        dist = 0.0
+        for k in range(first, e):
+            st = steps[k]
+            dt = (steps[k + 1].stamp_ns - st.stamp_ns) * 1e-9
+            if st.step_angle is not None:
+                dist += float(forward_speed(st.step_angle, dt, params)) * dt
+        span = (steps[e].stamp_ns - steps[first].stamp_ns) * 1e-9
+        seg.result = {
+            "complete": True,
+            "steps": e - s,
+            "steps_to_settle": j if settled else None,
+            "final_top_rate": rates[-1],
+            "mean_top_rate": sum(rates[first - s:]) / len(rates[first - s:]),
+            "mean_speed": dist / span if span > 0 else float("nan"),
+            "settled": settled,
+        }
+        out.append(seg)
+    return out
+
+
+def format_table(segments: list) -> str:
+    head = ("| t (s) | policy v (m/s) | commanded speed (m/s) | desired TOP rate (rad/s) | "
+            "final TOP rate (rad/s) | steps to settle | mean speed, settled part (m/s) |")
+    rows = [head, "|---:|---:|---:|---:|---:|---:|---:|"]
+    for seg in segments:
+        r = seg.result
+        if not r.get("complete"):
+            rows.append(f"| {seg.start_s:g} | {seg.v:g} | {seg.speed:.3f} | {seg.desired_rate:.3f} "
+                        f"| - | - | - |")
+            continue
+        settle = str(r["steps_to_settle"]) if r["settled"] else "not settled"
+        rows.append(f"| {seg.start_s:g} | {seg.v:g} | {seg.speed:.3f} | {seg.desired_rate:.3f} | "
+                    f"{r['final_top_rate']:.3f} | {settle} | {r['mean_speed']:.3f} |")
+    return "\n".join(rows)
+
+
+# -- processes -------------------------------------------------------------------------
+def find_executable(name: str) -> str:
+    """An executable of this package: next to this one, next to sys.executable, or on PATH."""
+    here = Path(sys.argv[0]).parent if sys.argv and sys.argv[0] else None
+    for d in (here, Path(sys.executable).parent, Path(sys.argv[0]).resolve().parent if here else None):
+        if d is not None and (d / name).is_file() and os.access(d / name, os.X_OK):
+            return str(d / name)
+    found = shutil.which(name)
+    if found:
+        return found
+    raise FileNotFoundError(f"executable {name!r} not found next to {sys.argv[0]}, next to "
+                            f"{sys.executable} or on PATH; run `make venv` (or source the "
+                            f"colcon install)")
+
+
+class Child:
+    """A child process in its own session (a terminal's Ctrl-C reaches only the demo,
+    which stops the children in order), its output in a log file."""
+
+    def __init__(self, name: str, argv: list, env: dict, log_dir: Path):
+        self.name = name
+        self.log_path = log_dir / f"{name}.log"
+        self._log = open(self.log_path, "wb")
+        self.popen = subprocess.Popen([str(a) for a in argv], env=env, stdout=self._log,
+                                      stderr=subprocess.STDOUT, start_new_session=True)
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT, wait; then SIGTERM, wait; then SIGKILL.  Returns the exit code."""
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if self.popen.poll() is not None:
+                break
+            self.popen.send_signal(sig)
+            try:
+                self.popen.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                print(f"walker_demo: {self.name} did not stop on {sig.name}", file=sys.stderr)
+        rc = self.popen.wait()
+        self._log.close()
+        return rc
+
+    def tail(self, n: int = 2000) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")[-n:]
+
+
+class DemoError(Exception):
+    """The run could not be completed; the text says why."""
+
+
+# -- the run ---------------------------------------------------------------------------
+class Run:
+    """The demo's own node: publishes cmd_vel, watches top, step_command and status."""
+
+    def __init__(self, segments, hold: float, leg_length: float, context):
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from geometry_msgs.msg import Twist
+        from rclpy.experimental import EventsExecutor
+        from rclpy.node import Node
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+
+        from walker_sim import ros_msgs as wire
+        from walker_sim.models.planar import PlanarParams, step_map
+        from walker_sim.sim_node import qos_profile
+
+        self._wire, self._step_map, self._Twist = wire, step_map, Twist
+        self._params = PlanarParams(leg_length=leg_length)
+        self.segments = segments
+        self.hold = hold
+        self.node = Node("walker_demo", context=context)
+        self.executor = EventsExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.cmd_vel = self.node.create_publisher(Twist, "cmd_vel", qos_profile("cmd_vel"))
+        self.node.create_subscription(JointState, "top", self._on_top, qos_profile("top"))
+        self.cmd_sub = self.node.create_subscription(JointState, "step_command", self._on_cmd,
+                                                     qos_profile("step_command", depth=100))
+        self.node.create_subscription(DiagnosticStatus, "status", self._on_status,
+                                      qos_profile("status"))
+        # with step_command, this makes the demo one of the nodes the controller waits for
+        self.active_policy = []
+        self.node.create_subscription(String, "active_policy", self.active_policy.append,
+                                      qos_profile("active_policy"))
+        self.steps: list = []            # Step per TOP, in order
+        self._by_stamp: dict = {}        # stamp -> index in steps
+        self._pending_cmds: dict = {}    # stamp -> (step_angle, torque) before its TOP arrived
+        self.status: dict = {}
+        self.next_segment = 1
+        self.end_s = hold * len(segments)
+        self.origin_s = None             # sim time the walk started (first command applied)
+        self.last_progress = time.monotonic()
+
+    # callbacks
+    def _on_top(self, msg):
+        w = self._wire
+        try:
+            top = w.parse_top(w.join_ns(msg.header.stamp.sec, msg.header.stamp.nanosec),
+                              msg.name, msg.position, msg.velocity)
+        except w.MessageError:
+            return
+        if top.stamp_ns in self._by_stamp:
+            return
+        if top.step == 0 and self.steps:
+            raise DemoError("the simulator was reset during the run")
+        self._by_stamp[top.stamp_ns] = len(self.steps)
+        self.steps.append(Step(top.stamp_ns, top.pitch_rate))
+        self.last_progress = time.monotonic()
+        index = len(self.steps) - 1
+        if index == 0:
+            self.segments[0].switch_top = 0
+        # fallback: the switch was not sent ahead (e.g. a command was missed); the
+        # controller may then answer this TOP with either policy
+        t = top.stamp_ns * 1e-9
+        while self.origin_s is not None and self.next_segment < len(self.segments) \
+                and t >= self._start_of(self.next_segment):
+            self._send_segment(self.next_segment, index)
+        if top.stamp_ns in self._pending_cmds:
+            self._command(top.stamp_ns, *self._pending_cmds.pop(top.stamp_ns))
+
+    def _on_cmd(self, msg):
+        w = self._wire
+        try:
+            cmd = w.parse_step_command(w.join_ns(msg.header.stamp.sec, msg.header.stamp.nanosec),
+                                       msg.name, msg.position, msg.effort)
+        except w.MessageError:
+            return
+        if cmd.stamp_ns in self._by_stamp:
+            self._command(cmd.stamp_ns, cmd.step_angle, cmd.ankle_torque)
+        else:
+            self._pending_cmds[cmd.stamp_ns] = (cmd.step_angle, cmd.ankle_torque)
+
+    def _command(self, stamp_ns, step_angle, torque):
+        index = self._by_stamp[stamp_ns]
+        st = self.steps[index]
+        st.step_angle, st.ankle_torque = step_angle, torque
+        # send the next segment's speed one step ahead if this step ends past its start:
+        # the controller then answers the next TOP with the new policy
+        if self.origin_s is not None and self.next_segment < len(self.segments) \
+                and index == len(self.steps) - 1:
+            r = self._step_map(st.pitch_rate, step_angle, torque, self._params)
+            if not r.fell[()] and stamp_ns * 1e-9 + float(r.step_time) >= \
+                    self._start_of(self.next_segment):
+                self._send_segment(self.next_segment, index + 1)
+
+    def _on_status(self, msg):
+        self.status = {kv.key: kv.value for kv in msg.values}
+        if self.origin_s is None and self.status.get("state") == "walking":
+            # paced, the walker stands from TOP 0 until the controller's first answer:
+            # the schedule counts from there (in lockstep that is TOP 0 itself)
+            self.origin_s = float(self.status["sim_time"])
+
+    def _start_of(self, i: int) -> float:
+        """Sim time (s) at which segment i starts."""
+        return (self.origin_s or 0.0) + self.segments[i].start_s
+
+    # actions
+    def send_speed(self, speed: float):
+        m = self._Twist()
+        m.linear.x = float(speed)
+        self.cmd_vel.publish(m)
+
+    def _send_segment(self, i: int, switch_top: int):
+        """Command segment ``i``'s speed; its policy answers TOP ``switch_top`` on."""
+        self.send_speed(self.segments[i].speed)
+        self.segments[i].switch_top = switch_top
+        self.next_segment = i + 1
+
+    def spin_until(self, predicate, timeout: float, what: str, children=()):
+        end = time.monotonic() + timeout
+        while not predicate():
+            for c in children:
+                if not c.alive():
+                    raise DemoError(f"{c.name} exited with {c.popen.returncode} while waiting for "
+                                    f"{what}; its output:\n{c.tail()}")
+            if time.monotonic() > end:
+                raise DemoError(f"timed out after {timeout:g} s waiting for {what}")
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def finished(self) -> bool:
+        if self.status.get("fallen") == "true":
+            raise DemoError(f"the walker fell ({self.status.get('fall_reason')}) at step "
+                            f"{self.status.get('step')}")
+        return self.origin_s is not None and bool(self.steps) and \
+            self.steps[-1].stamp_ns * 1e-9 >= self.origin_s + self.end_s
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="walker_demo",
+        description="Fig. 6 on the ROS 2 nodes: walk from standing through a speed schedule, "
+                    "record a bag, print a table per segment and draw the figure from the bag.")
+    p.add_argument("--fast", action="store_true",
+                   help="lockstep: the sim runs as fast as the controller answers (capped by "
+                        "--max-factor) instead of in real time (default: real time, about 30 s)")
+    p.add_argument("--model", default="planar", choices=["planar"], help="walker model (planar)")
+    p.add_argument("--schedule", default=",".join(f"{v:g}" for v in PAPER_SCHEDULE),
+                   help="comma-separated design velocities v (m/s) of the policies to switch "
+                        "through (default: the paper's 2.5,1,5,0.75,10,2.5)")
+    p.add_argument("--hold", type=float, default=5.0,
+                   help="s of sim time each speed is held, > 0 (default 5)")
+    p.add_argument("--name", help="run name (default demo_<model>_YYYYmmdd-HHMMSS)")
+    p.add_argument("--bags-dir", default="bags", help="folder of the bag (default bags)")
+    p.add_argument("--figure", help="PNG to draw from the bag (default <bag>/fig6.png)")
+    p.add_argument("--summary", help="also write the table and bag check as JSON to this file")
+    p.add_argument("--log-dir", help="folder for the processes' output (default log/demo/<name>)")
+    p.add_argument("--domain-id", type=int,
+                   help="ROS_DOMAIN_ID for the demo and its processes, 0..101 "
+                        "(default: the environment's)")
+    p.add_argument("--no-record", action="store_true", help="run without walker_record (no bag, "
+                                                            "no figure)")
+    p.add_argument("--max-factor", type=float, default=10.0,
+                   help="with --fast: the most sim seconds per wall second, 0 = no limit "
+                        "(default 10, which a recorder on a 2-core machine keeps up with)")
+    return p
+
+
+def plan(library, schedule, hold: float) -> list:
+    """One Segment per design velocity: its policy's equilibrium speed and TOP pitch rate.
+
+    Raises KeyError (with the library's velocities) for a v without a policy.
+    """
+    segments = []
+    for i, v in enumerate(schedule):
+        pol = library.by_v(v)
+        eq = pol.equilibrium
+        segments.append(Segment(i * hold, v, float(eq["forward_speed"]), float(eq["top_pitch_rate"]),
+                                policy=pol))
+    return segments
+
+
+def stop_all(children: dict, run: "Run") -> dict:
+    """Stop the sim (its final status carries the totals), the controller, then the recorder."""
+    codes = {}
+    for key in ("walker_sim", "walker_dp_controller", "walker_record"):
+        if key not in children:
+            continue
+        if key == "walker_record":
+            try:   # the sim's final status must reach the recorder before it stops
+                run.spin_until(lambda: run.status.get("state") == "stopped", 5.0, "the final status")
+            except (DemoError, KeyboardInterrupt):
+                pass
+        try:
+            codes[key] = children[key].stop(timeout=60.0 if key == "walker_record" else 10.0)
+        except KeyboardInterrupt:      # a second Ctrl-C: still stop the rest
+            codes[key] = children[key].stop(timeout=1.0)
+    return codes
+
+
+def walk(args, segments, leg_length: float, env: dict, bag_dir: Path, log_dir: Path):
+    """Start the processes, walk the schedule, stop everything.
+
+    Returns (run, exit codes, error text or None, wall seconds, children).
+    """
+    import rclpy
+    from rclpy.context import Context
+    context = Context()
+    rclpy.init(context=context, domain_id=args.domain_id)
+    run = Run(segments, args.hold, leg_length, context)
+    record = not args.no_record
+    children: dict = {}
+    error = None
+    wall0 = time.monotonic()
+    try:
+        ros = ["--ros-args", "-p", f"model:={args.model}"]
+        watchers = 2 if record else 1    # the recorder and this node
+        if record:
+            children["walker_record"] = Child(
+                "walker_record", [find_executable("walker_record"), "--output", bag_dir],
+                env, log_dir)
+        # The sim publishes nothing until the recorder subscribes to all its topics, and
+        # the controller nothing until the recorder and this node subscribe to its own;
+        # both wait for the first messages to be acknowledged.  The walk starts with the
+        # controller's first answer, so the recorder and this node see every message.
+        pace = ["-p", "real_time_factor:=0.0", "-p", f"lockstep_max_factor:={args.max_factor!r}"] \
+            if args.fast else ["-p", "real_time_factor:=1.0"]
+        children["walker_sim"] = Child(
+            "walker_sim", [find_executable("walker_sim"), *ros, *pace,
+                           "-p", f"wait_for_subscribers:={1 if record else 0}"], env, log_dir)
+        children["walker_dp_controller"] = Child(
+            "walker_dp_controller", [find_executable("walker_dp_controller"), *ros,
+                                     "-p", f"initial_speed:={segments[0].speed!r}",
+                                     "-p", f"wait_for_subscribers:={watchers}"],
+            env, log_dir)
+        run.spin_until(lambda: run.cmd_vel.get_subscription_count() >= watchers, 60,
+                       "the controller and recorder to subscribe to cmd_vel",
+                       list(children.values()))
+        run.send_speed(segments[0].speed)
+        run.spin_until(lambda: run.origin_s is not None, 60, "the walk to start",
+                       list(children.values()))
+        print(f"walker_demo: walking ({time.monotonic() - wall0:.1f} s after start)", flush=True)
+        run.last_progress = time.monotonic()
+        while not run.finished():
+            run.spin_until(lambda: run.finished() or time.monotonic() - run.last_progress > 10.0,
+                           run.end_s * 3 + 120, f"sim time {run.end_s:g} s",
+                           list(children.values()))
+            if not run.finished():
+                raise DemoError("no TOP for 10 s of wall time: the walk stalled")
+    except (DemoError, FileNotFoundError) as e:
+        error = str(e)
+    except KeyboardInterrupt:
+        error = "interrupted"
+    finally:
+        codes = stop_all(children, run)
+        run.node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return run, codes, error, time.monotonic() - wall0, children
+
+
+def check_bag(bag_dir: Path, figure: Path, published: dict) -> dict:
+    """Draw the figure from the bag and compare its counts with the sim's final ones."""
+    from walker_sim.bagplot import plot_bag
+    fig = plot_bag(bag_dir, figure)
+    counts = fig["counts"]
+    missing = {t: (n, counts.get(t, 0)) for t, n in published.items() if counts.get(t, 0) != n}
+    return {"figure": fig["png"], "bag_counts": counts, "missing": missing,
+            "bag_complete": bool(published) and not missing}
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        schedule = [float(x) for x in args.schedule.split(",") if x.strip()]
+    except ValueError:
+        parser.error(f"--schedule must be comma-separated numbers, got {args.schedule!r}")
+    if not schedule or not all(math.isfinite(v) for v in schedule):
+        parser.error("--schedule needs at least one finite velocity")
+    if not (math.isfinite(args.hold) and args.hold > 0):
+        parser.error(f"--hold must be > 0 s, got {args.hold}")
+    if args.domain_id is not None and not 0 <= args.domain_id <= 101:
+        parser.error(f"--domain-id must be in 0..101, got {args.domain_id}")
+    if not (math.isfinite(args.max_factor) and args.max_factor >= 0):
+        parser.error(f"--max-factor must be >= 0, got {args.max_factor}")
+
+    from walker_dp_controller.paths import default_policy_dir
+    from walker_dp_controller.policy import PolicyFileError, PolicyLibrary
+    from walker_sim.ros_msgs import parse_counts
+    try:
+        library = PolicyLibrary.load(default_policy_dir(args.model))
+    except PolicyFileError as e:
+        print(f"walker_demo: cannot load the policies: {e}", file=sys.stderr)
+        return 1
+    try:
+        segments = plan(library, schedule, args.hold)
+    except KeyError as e:
+        parser.error(str(e.args[0]))
+    leg_length = float(library.policies[0].metadata.get("params", {}).get("leg_length", 1.0))
+
+    name = args.name or f"demo_{args.model}_{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    record = not args.no_record
+    bag_dir = Path(args.bags_dir) / name
+    if record and bag_dir.exists():
+        print(f"walker_demo: {bag_dir} exists; choose another --name", file=sys.stderr)
+        return 2
+    figure = Path(args.figure) if args.figure else bag_dir / "fig6.png"
+    log_dir = Path(args.log_dir) if args.log_dir else Path("log") / "demo" / name
+    log_dir.mkdir(parents=True, exist_ok=True)
+    bag_dir.parent.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ)
+    if args.domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(args.domain_id)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+
+    print(f"walker_demo: {args.model}, {'lockstep' if args.fast else 'real time'}, policies v = "
+          f"{', '.join(f'{v:g}' for v in schedule)} m/s, {args.hold:g} s each"
+          + (f"; bag {bag_dir}" if record else "; not recording"), flush=True)
+    run, codes, error, wall, children = walk(args, segments, leg_length, env, bag_dir, log_dir)
+    if run.origin_s:
+        print(f"walker_demo: the walk started at sim time {run.origin_s:.3f} s (standing before "
+              f"the controller's first answer); the segment times count from there")
+
+    rc = 130 if error == "interrupted" else (1 if error else 0)
+    planned = [seg.switch_top for seg in segments]
+    find_switches(segments, run.steps)
+    late = [f"t = {seg.start_s:g} s by {seg.switch_top - p} step(s)" for seg, p in zip(segments, planned)
+            if p is not None and seg.switch_top is not None and seg.switch_top != p]
+    if late:
+        print(f"walker_demo: switches that reached the controller late: {', '.join(late)} "
+              f"(counted from the TOP that got the new policy)")
+    results = analyse(segments, run.steps, leg_length)
+    sim_s = run.steps[-1].stamp_ns * 1e-9 if run.steps else 0.0
+    print("\n" + format_table(results))
+    print(f"\n{len(run.steps)} TOPs, {sim_s:.1f} s of sim time in {wall:.1f} s of wall time")
+    for key, code in codes.items():
+        if code != 0:
+            print(f"walker_demo: {key} exited with {code}; output in {children[key].log_path}",
+                  file=sys.stderr)
+            rc = rc or 1
+    published = parse_counts(run.status.items()) if run.status.get("state") == "stopped" else {}
+    summary = {"segments": [{"start_s": s.start_s, "v": s.v, "commanded_speed": s.speed,
+                             "desired_top_rate": s.desired_rate, "switch_top": s.switch_top,
+                             **s.result} for s in results],
+               "tops": len(run.steps), "sim_time_s": sim_s, "wall_time_s": wall,
+               "exit_codes": codes, "error": error, "bag": str(bag_dir) if record else None,
+               "published": published, "bag_counts": {}, "bag_complete": None, "figure": None}
+    if record and bag_dir.exists() and codes.get("walker_record") == 0:
+        try:
+            checked = check_bag(bag_dir, figure, published)
+        except ImportError as e:
+            print(f"walker_demo: no figure ({e})", file=sys.stderr)
+        except Exception as e:  # the bag is there; say why no figure came of it
+            print(f"walker_demo: could not read the bag or draw the figure from {bag_dir}: "
+                  f"{type(e).__name__}: {e}", file=sys.stderr)
+            rc = rc or 1
+        else:
+            missing = checked.pop("missing")
+            summary.update(checked)
+            total = sum(checked["bag_counts"].values())
+            if not published:
+                print(f"bag {bag_dir}: {total} messages (the sim's final counts did not arrive)")
+            elif missing:
+                print(f"bag {bag_dir}: {total} messages, but NOT every sim message: "
+                      + ", ".join(f"{t} {got}/{n}" for t, (n, got) in missing.items()))
+                rc = rc or 1
+            else:
+                print(f"bag {bag_dir}: {total} messages, every message the sim published ("
+                      + ", ".join(f"{t} {n}" for t, n in sorted(published.items())) + ")")
+            print(f"figure {checked['figure']}")
+    if args.summary:
+        Path(args.summary).write_text(json.dumps(summary, indent=2) + "\n")
+    if error:
+        print(f"walker_demo: {error}; process output in {log_dir}", file=sys.stderr)
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,203 @@
+"""walker_dp_controller: answers every TOP with the active DP policy's actions.
+
+A thin adapter over :class:`walker_dp_controller.policy.PolicyLibrary`:
+
+* ``top`` (sensor_msgs/JointState, one per TOP) -> exactly one
+  ``step_command`` stamped with the TOP's stamp and carrying its step index,
+  from the active policy's tables interpolated at the TOP pitch rate;
+* ``cmd_vel`` (geometry_msgs/Twist, ``linear.x`` m/s) -> switch to the policy
+  whose equilibrium forward speed is closest, announced on ``active_policy``
+  (std_msgs/String JSON, latched).
+
+The library is loaded once at start (``policy_dir``; a bad file is a clear
+error and a non-zero exit).  See ``docs/ros_interface.md``.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import rclpy
+from geometry_msgs.msg import Twist
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.duration import Duration
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from walker_sim import ros_msgs as wire
+from walker_sim.sim_node import qos_profile, subscribed_to_all
+
+from .paths import default_policy_dir
+from .policy import PolicyFileError, PolicyLibrary
+from .ros_msgs import active_policy_json, choose_policy
+
+MODELS = ("planar",)
+
+
+class ConfigError(Exception):
+    """A parameter value the node cannot start with; the text says which and why."""
+
+
+class DpControllerNode(Node):
+    """The DP controller node; ``library`` may be injected (tests), else loaded from policy_dir."""
+
+    def __init__(self, library: PolicyLibrary | None = None, *,
+                 node_name: str = "walker_dp_controller", **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.declare_parameter("model", "planar", ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="walker model the policies are for", additional_constraints="one of: planar"))
+        self.declare_parameter("policy_dir", "", ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="directory with index.json and the policy files; "
+                        "empty = the shipped policies of the model"))
+        self.declare_parameter("initial_speed", 1.0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+            description="m/s forward speed whose policy is active until the first cmd_vel "
+                        "(nearest equilibrium speed; clamped to the library's range)",
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0, step=0.0)]))
+        self.declare_parameter("wait_for_subscribers", 0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, read_only=True,
+            description="publish nothing (TOPs wait) until this many other nodes each subscribe "
+                        "to both step_command and active_policy (a recorder, a monitor), so that "
+                        "they get every command",
+            integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
+        self.model = self.get_parameter("model").value
+        if self.model not in MODELS:
+            raise ConfigError(f"model {self.model!r} is not supported; available: {', '.join(MODELS)}")
+        if library is None:
+            policy_dir = self.get_parameter("policy_dir").value or str(default_policy_dir(self.model))
+            library = PolicyLibrary.load(policy_dir)
+            self.get_logger().info(f"loaded {len(library.policies)} {library.model} policies from "
+                                   f"{policy_dir}; speeds {library.speed_range[0]:.3f}.."
+                                   f"{library.speed_range[1]:.3f} m/s")
+        if library.model != self.model:
+            raise ConfigError(f"the policies are for model {library.model!r}, not {self.model!r}")
+        self.library = library
+
+        self._pub_cmd = self.create_publisher(JointState, "step_command", qos_profile("step_command"))
+        self._pub_active = self.create_publisher(String, "active_policy", qos_profile("active_policy"))
+        # depth 1: a late joiner takes the newest of top's latched history
+        self.create_subscription(JointState, "top", self._on_top, qos_profile("top", depth=1))
+        self.create_subscription(Twist, "cmd_vel", self._on_cmd_vel, qos_profile("cmd_vel"))
+
+        self._cmd = JointState()
+        self._last_top_ns = None
+        self._held_top = None            # the latest TOP while waiting for subscribers
+        self.answered = 0
+        self._index = -1
+        self._policy = None
+        self._commanded = None
+        self._wait_for = self.get_parameter("wait_for_subscribers").value
+        self._open = self._wait_for == 0
+        self._switch(float(self.get_parameter("initial_speed").value))
+        if not self._open:
+            self._gate_timer = self.create_timer(0.02, self._check_gate)
+
+    def _check_gate(self) -> None:
+        names = subscribed_to_all(self, (self._pub_cmd, self._pub_active))
+        if len(names) < self._wait_for:
+            return
+        self._gate_timer.cancel()
+        self._publish_active()
+        # Seeing a subscription here does not mean it has matched this side yet, and a
+        # volatile one would miss what was sent before: its acknowledgement of
+        # active_policy says it has (acknowledgements come with heartbeats: seconds).
+        t0 = time.monotonic()
+        acked = self._pub_active.wait_for_all_acked(Duration(seconds=10.0))
+        self.get_logger().info(
+            f"{', '.join(names)} subscribe to step_command and active_policy; "
+            + (f"acknowledged after {time.monotonic() - t0:.2f} s" if acked else
+               "not acknowledged within 10 s, they may miss the first commands") + "; starting")
+        self._open = True
+        if self._held_top is not None:
+            self._on_top(self._held_top)
+
+    # -- callbacks ------------------------------------------------------------------
+    def _on_top(self, msg: JointState) -> None:
+        if not self._open:
+            self._held_top = msg
+            return
+        stamp_ns = wire.join_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        try:
+            top = wire.parse_top(stamp_ns, msg.name, msg.position, msg.velocity)
+        except wire.MessageError as e:
+            self.get_logger().warning(f"malformed top ignored: {e}", throttle_duration_sec=1.0)
+            return
+        if top.stamp_ns == self._last_top_ns:
+            return                          # the same TOP again: it has its one answer
+        self._last_top_ns = top.stamp_ns
+        acts = self._policy.lookup([top.pitch_rate])
+        names, pos, eff = wire.step_command_values(float(acts["step_angle"]),
+                                                   float(acts["ankle_torque"]), top.step)
+        m = self._cmd
+        m.header.stamp = msg.header.stamp
+        m.name, m.position, m.effort = list(names), pos, eff
+        self._pub_cmd.publish(m)
+        self.answered += 1
+
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        self._switch(msg.linear.x)
+
+    def _switch(self, speed: float) -> None:
+        try:
+            choice = choose_policy(self.library, speed)
+        except ValueError as e:
+            self.get_logger().warning(f"cmd_vel ignored: {e}; keeping the policy v={self._policy.v:g}",
+                                      throttle_duration_sec=1.0)
+            return
+        if choice.warning:
+            self.get_logger().warning(choice.warning, throttle_duration_sec=1.0)
+        if (choice.index, choice.commanded_speed) == (self._index, self._commanded):
+            return
+        if choice.index != self._index:
+            eq = choice.policy.equilibrium
+            self.get_logger().info(
+                f"policy v={choice.policy.v:g}: equilibrium {eq['forward_speed']:.3f} m/s, "
+                f"TOP pitch rate {eq['top_pitch_rate']:.3f} rad/s (commanded {speed:g} m/s)")
+        self._index, self._policy, self._commanded = choice.index, choice.policy, choice.commanded_speed
+        if self._open:
+            self._publish_active()
+
+    def _publish_active(self) -> None:
+        self._pub_active.publish(String(data=active_policy_json(self._policy, self._index,
+                                                                self._commanded)))
+
+    @property
+    def policy(self):
+        """The active PolicyTable."""
+        return self._policy
+
+
+def main(args=None) -> int:
+    """Run the controller until SIGINT/SIGTERM; exit 1 if the policies cannot be loaded."""
+    rclpy.init(args=args)
+    node = None
+    rc = 0
+    try:
+        node = DpControllerNode()
+        # EventsExecutor: about half the TOP-to-command latency of rclpy.spin's
+        # SingleThreadedExecutor; its spin() never returns on Jazzy, so spin in slices
+        executor = EventsExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (PolicyFileError, ConfigError, InvalidParameterValueException,
+            InvalidParameterTypeException) as e:
+        rclpy.logging.get_logger("walker_dp_controller").error(f"cannot start: {e}")
+        rc = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,278 @@
+"""The walker topics' message layouts, translated to and from plain Python values.
+
+No rclpy here: the nodes turn messages into the values these functions take
+and back, so the translation is tested without ROS.  All of ``hip_state``,
+``top`` and ``step_command`` are ``sensor_msgs/JointState`` messages whose
+entries are looked up by name (see ``docs/ros_interface.md``).
+
+``hip_state`` and ``/clock`` go out every millisecond of sim time, so they are
+published as pre-serialised CDR bytes (:class:`JointStateCdr`,
+:func:`clock_cdr`): a fixed template in which only the stamp and the values
+change.  The bytes are exactly what rosbag2 and the ``rosbags`` reader expect
+(no trailing bytes, zeroed padding).
+"""
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+#: ``hip_state`` entries, in this order: position / velocity / effort
+#: stance_pitch: rad / rad/s / applied ankle torque N m;
+#: hip_pitch: swing leg relative to stance, rad / rad/s / 0;
+#: hip_x: forward hip position m / m/s / 0;  hip_z: hip height m / m/s / 0.
+HIP_STATE_JOINTS = ("stance_pitch", "hip_pitch", "hip_x", "hip_z")
+#: ``top`` entries: stance_pitch (position 0, velocity = TOP pitch rate rad/s),
+#: step_index (position = step index since start or reset).
+TOP_JOINTS = ("stance_pitch", "step_index")
+#: ``step_command`` entries written by the controller (all carried in
+#: ``position`` except the torque, which is ``stance_pitch`` effort).
+STEP_COMMAND_JOINTS = ("hip_pitch", "stance_pitch", "hip_roll", "torso_pitch", "step_index")
+
+#: QoS of every walker topic: (history depth, transient local).  All are
+#: reliable and keep-last, so that a recorder can get every message; the
+#: latched ones (transient local, depth 1) give a late subscriber the latest
+#: TOP, status or active policy.
+TOPIC_QOS = {
+    "hip_state": (5000, False),
+    "/clock": (5000, False),
+    "top": (100, True),
+    "status": (100, True),
+    "markers": (100, False),
+    "step_command": (10, False),
+    "cmd_vel": (10, False),
+    "active_policy": (1, True),
+}
+
+_ENCAPSULATION_CDR_LE = b"\x00\x01\x00\x00"
+_CLOCK = struct.Struct("<4siI")
+
+
+def split_ns(stamp_ns: int) -> tuple:
+    """(sec, nanosec) of a builtin_interfaces/Time for integer nanoseconds."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return sec, nsec
+
+
+def join_ns(sec: int, nanosec: int) -> int:
+    """Integer nanoseconds of a builtin_interfaces/Time."""
+    return int(sec) * 1_000_000_000 + int(nanosec)
+
+
+def clock_cdr(stamp_ns: int) -> bytes:
+    """Serialised rosgraph_msgs/Clock for ``stamp_ns`` (CDR little endian)."""
+    sec, nsec = split_ns(stamp_ns)
+    return _CLOCK.pack(_ENCAPSULATION_CDR_LE, sec, nsec)
+
+
+class JointStateCdr:
+    """Serialised sensor_msgs/JointState with fixed names and frame id.
+
+    Only the stamp and the three value arrays (one value per name each)
+    change between messages, so the layout is computed once and every message
+    is one ``struct.pack`` call.  CDR alignment counts from the end of the
+    4-byte encapsulation header.
+    """
+
+    def __init__(self, names, frame_id: str = ""):
+        self.names = tuple(names)
+        n = len(self.names)
+        fmt = ["<4s", "i", "I"]          # encapsulation, stamp.sec, stamp.nanosec
+        const = bytearray()              # bytes from frame_id to the first array's length
+        pos = 8                          # offset in the CDR body after the stamp
+
+        def align(a):
+            nonlocal pos
+            pad = (-pos) % a
+            const.extend(b"\x00" * pad)
+            pos += pad
+
+        def put_u32(v):
+            nonlocal pos
+            align(4)
+            const.extend(struct.pack("<I", v))
+            pos += 4
+
+        def put_str(s):
+            nonlocal pos
+            raw = s.encode() + b"\x00"
+            put_u32(len(raw))
+            const.extend(raw)
+            pos += len(raw)
+
+        put_str(frame_id)
+        put_u32(n)
+        for name in self.names:
+            put_str(name)
+        head = bytes(const)
+        fmt.append(f"{len(head)}s")
+        # three float64 sequences: length (aligned to 4), then values aligned to 8
+        for _ in range(3):
+            pad4 = (-pos) % 4
+            pos += pad4 + 4
+            pad8 = (-pos) % 8 if n else 0
+            pos += pad8 + 8 * n
+            fmt.append(f"{pad4}xI{pad8}x{n}d")
+        self._struct = struct.Struct("".join(fmt))
+        self._head = head
+        self._n = n
+        self.size = self._struct.size
+
+    def pack(self, stamp_ns: int, position, velocity, effort) -> bytes:
+        """The serialised message; each value sequence has one entry per name."""
+        sec, nsec = split_ns(stamp_ns)
+        n = self._n
+        return self._struct.pack(_ENCAPSULATION_CDR_LE, sec, nsec, self._head,
+                                 n, *position, n, *velocity, n, *effort)
+
+
+def hip_state_values(hip, ankle_torque: float) -> tuple:
+    """(position, velocity, effort) of ``hip_state`` from a simulator HipState."""
+    return ((hip.stance_pitch, hip.hip_pitch, hip.hip_x, hip.hip_z),
+            (hip.stance_pitch_rate, hip.hip_pitch_rate, hip.hip_vx, hip.hip_vz),
+            (ankle_torque, 0.0, 0.0, 0.0))
+
+
+def top_values(step: int, pitch_rate: float) -> tuple:
+    """(names, position, velocity) of a ``top`` message."""
+    return TOP_JOINTS, [0.0, float(step)], [float(pitch_rate), 0.0]
+
+
+class MessageError(ValueError):
+    """A message that cannot be used; the text says why."""
+
+
+@dataclass(frozen=True)
+class TopEvent:
+    """One TOP, as the controller reads it from ``top``."""
+
+    stamp_ns: int
+    step: int
+    pitch_rate: float          # rad/s
+
+
+@dataclass(frozen=True)
+class StepCommand:
+    """One ``step_command``: the actions answering the TOP at ``stamp_ns``."""
+
+    stamp_ns: int
+    step_angle: float          # rad, hip_pitch position
+    ankle_torque: float        # N m, stance_pitch effort
+    step_index: int | None = None      # TOP answered, if given
+    lateral_step_angle: float = 0.0    # rad, hip_roll position (0 for planar)
+    torso_pitch: float = 0.0           # rad, torso_pitch position (0 for planar)
+
+
+def _table(names, values, what: str) -> dict:
+    names = list(names)
+    values = list(values)
+    if len(set(names)) != len(names):
+        raise MessageError(f"duplicate joint names {names}")
+    if values and len(values) != len(names):
+        raise MessageError(f"{what} has {len(values)} entries for {len(names)} names")
+    return dict(zip(names, values)) if values else {}
+
+
+def _finite(value, what: str) -> float:
+    v = float(value)
+    if not math.isfinite(v):
+        raise MessageError(f"{what} is not finite ({v!r})")
+    return v
+
+
+def _index(value, what: str) -> int:
+    v = _finite(value, what)
+    if v < 0 or v != int(v):
+        raise MessageError(f"{what} must be a non-negative whole number, got {v!r}")
+    return int(v)
+
+
+def parse_top(stamp_ns: int, names, position, velocity) -> TopEvent:
+    """A TopEvent from a ``top`` message's fields; raises MessageError."""
+    pos = _table(names, position, "position")
+    vel = _table(names, velocity, "velocity")
+    if "stance_pitch" not in vel:
+        raise MessageError("no stance_pitch velocity (the TOP pitch rate)")
+    if "step_index" not in pos:
+        raise MessageError("no step_index position")
+    return TopEvent(int(stamp_ns), _index(pos["step_index"], "step_index"),
+                    _finite(vel["stance_pitch"], "TOP pitch rate"))
+
+
+def parse_step_command(stamp_ns: int, names, position, effort, planar: bool = True) -> StepCommand:
+    """A StepCommand from a ``step_command`` message's fields; raises MessageError.
+
+    Only the form is checked here (entries present and finite); the ranges
+    are the simulator's to check.  For the planar model ``hip_roll`` and
+    ``torso_pitch`` must be absent or 0.
+    """
+    pos = _table(names, position, "position")
+    eff = _table(names, effort, "effort")
+    if "hip_pitch" not in pos:
+        raise MessageError("no hip_pitch position (the step angle)")
+    if "stance_pitch" not in eff:
+        raise MessageError("no stance_pitch effort (the ankle torque)")
+    step_index = _index(pos["step_index"], "step_index") if "step_index" in pos else None
+    roll = _finite(pos.get("hip_roll", 0.0), "hip_roll")
+    torso = _finite(pos.get("torso_pitch", 0.0), "torso_pitch")
+    if planar and (abs(roll) > 1e-9 or abs(torso) > 1e-9):
+        raise MessageError(f"the planar model takes no hip_roll/torso_pitch (got {roll}, {torso})")
+    return StepCommand(int(stamp_ns), _finite(pos["hip_pitch"], "step angle"),
+                       _finite(eff["stance_pitch"], "ankle torque"), step_index, roll, torso)
+
+
+def step_command_values(step_angle: float, ankle_torque: float, step: int) -> tuple:
+    """(names, position, effort) of a planar ``step_command``."""
+    return (STEP_COMMAND_JOINTS,
+            [float(step_angle), 0.0, 0.0, 0.0, float(step)],
+            [0.0, float(ankle_torque), 0.0, 0.0, 0.0])
+
+
+def stick_figure(hip, leg_length: float, ground_half_length: float = 5.0) -> dict:
+    """Points (x, z) of the walker's stick figure for display.
+
+    ``stance`` and ``swing`` legs as [foot, hip] pairs (the swing leg is the
+    mirror swing of the model: its foot at the mirror image of the stance
+    foot), the ``hip``, and a ``ground`` line with ``ticks`` every metre so
+    that forward motion shows against a fixed world.
+    """
+    hx, hz = hip.hip_x, hip.hip_z
+    swing_foot = (hip.foot_x + 2.0 * leg_length * math.sin(hip.stance_pitch), 0.0)
+    lo = math.floor(hx - ground_half_length)
+    hi = math.ceil(hx + ground_half_length)
+    return {
+        "stance": [(hip.foot_x, 0.0), (hx, hz)],
+        "swing": [swing_foot, (hx, hz)],
+        "hip": (hx, hz),
+        "ground": [(float(lo), 0.0), (float(hi), 0.0)],
+        "ticks": [p for x in range(lo, hi + 1) for p in ((float(x), 0.0), (float(x), -0.05))],
+    }
+
+
+def status_values(state: str, step: int, sim_time_ns: int, fallen: bool, fall_reason: str,
+                  model: str, top_pitch_rate: float, counts: dict, extra: dict | None = None) -> list:
+    """(key, value) string pairs of the sim's DiagnosticStatus.
+
+    ``counts`` maps each resolved topic name to the number of messages the
+    node published on it; each becomes a key ``count:<topic>``.
+    """
+    pairs = [
+        ("state", state),
+        ("step", str(int(step))),
+        ("sim_time", f"{sim_time_ns / 1e9:.6f}"),
+        ("sim_time_ns", str(int(sim_time_ns))),
+        ("fallen", "true" if fallen else "false"),
+        ("fall_reason", fall_reason),
+        ("model", model),
+        ("top_pitch_rate", f"{top_pitch_rate:.6f}"),
+    ]
+    for k, v in (extra or {}).items():
+        pairs.append((k, str(v)))
+    for topic in sorted(counts):
+        pairs.append((f"count:{topic}", str(int(counts[topic]))))
+    return pairs
+
+
+def parse_counts(pairs) -> dict:
+    """Topic -> message count from a status message's (key, value) pairs."""
+    return {k[len("count:"):]: int(v) for k, v in pairs if k.startswith("count:")}

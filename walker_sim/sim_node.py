@@ -1,0 +1,664 @@
+"""walker_sim: the 1 ms simulator core as a ROS 2 node.
+
+A thin adapter over :class:`walker_sim.simulator.Simulator`: it reads its
+parameters once, publishes the walker's state, answers ``~/reset``, and owns
+the timing.  The simulation runs in its own thread; the main thread runs the
+executor (the ``step_command`` subscription, the reset service and the
+parameter services).  Everything that touches the simulator or publishes
+holds one lock, so the callbacks and the loop never interleave.
+
+Timing (``real_time_factor``):
+
+* ``> 0``, paced: boundary k of sim time is published at the absolute wall
+  deadline ``anchor + k * 1 ms / real_time_factor``.  The tick leading to a
+  boundary is computed ahead, right after the previous boundary went out, so
+  a TOP inside it is published up to 1 ms early and the controller's answer
+  usually arrives before the rest of the tick must be computed; if it does
+  not, the previous action stays in force and the answer is applied the
+  moment it arrives.
+* ``= 0``, lockstep: as fast as possible, but at each TOP the sim waits for
+  the step_command answering that TOP (up to ``command_timeout``, then it
+  applies the last good command and warns).
+
+See ``docs/ros_interface.md`` for the topics, parameters and services.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.duration import Duration
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from . import ros_msgs
+from .models.planar import PlanarParams
+from .simulator import TICK_NS, Simulator
+
+MODELS = ("planar",)
+
+
+def qos_profile(topic: str, depth: int | None = None) -> QoSProfile:
+    """The QoS of a walker topic (see ``ros_msgs.TOPIC_QOS``); ``depth`` overrides the history."""
+    d, latched = ros_msgs.TOPIC_QOS[topic]
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth or d,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                      else DurabilityPolicy.VOLATILE)
+
+
+LEVEL = {"walking": DiagnosticStatus.OK, "standing": DiagnosticStatus.WARN,
+         "waiting": DiagnosticStatus.WARN, "stopped": DiagnosticStatus.WARN,
+         "fallen": DiagnosticStatus.ERROR}
+MESSAGE = {"walking": "walking", "standing": "waiting for command (standing)",
+           "waiting": "waiting for command", "stopped": "simulator stopped",
+           "fallen": "fallen; call ~/reset"}
+
+_RT_MARGIN_NS = 200_000        # wall time kept to finish a tick after waiting for a command
+_MAX_LAG_NS = 100_000_000      # paced loop behind by more than this: re-anchor, warn
+
+
+class ConfigError(Exception):
+    """A parameter value the node cannot start with; the text says which and why."""
+
+
+def _double(description, default, lo, hi, read_only=False):
+    return default, ParameterDescriptor(
+        type=ParameterType.PARAMETER_DOUBLE, description=description, read_only=read_only,
+        floating_point_range=[FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)])
+
+
+class SimNode(Node):
+    """The walker simulator node; ``start()`` runs the loop thread, ``stop()`` ends it."""
+
+    def __init__(self, simulator: Simulator | None = None, *, node_name: str = "walker_sim",
+                 wall_clock=time.monotonic_ns, **kwargs):
+        super().__init__(node_name, **kwargs)
+        p = simulator.params if simulator is not None else PlanarParams()
+        self._declare(p)
+        g = self.get_parameter
+        self.model = g("model").value
+        if self.model not in MODELS:
+            raise ConfigError(f"model {self.model!r} is not supported; available: {', '.join(MODELS)}")
+        self._rtf = g("real_time_factor").value
+        self._lockstep_max = g("lockstep_max_factor").value
+        self._initial_rate = g("initial_pitch_rate").value
+        self._timeout_ns = int(g("command_timeout").value * 1e9)
+        self._status_period_ns = int(round(1e9 / g("status_rate").value))
+        marker_rate = g("marker_rate").value
+        self._marker_period_ns = int(round(1e9 / marker_rate)) if marker_rate > 0 else 0
+        self._wait_for = g("wait_for_subscribers").value
+        self.sim = simulator if simulator is not None else Simulator(p, self._initial_rate)
+        self._now = wall_clock
+
+        self._pub_hip = self.create_publisher(JointState, "hip_state", qos_profile("hip_state"))
+        self._pub_clock = self.create_publisher(Clock, "/clock", qos_profile("/clock"))
+        self._pub_top = self.create_publisher(JointState, "top", qos_profile("top"))
+        self._pub_status = self.create_publisher(DiagnosticStatus, "status", qos_profile("status"))
+        self._pub_markers = self.create_publisher(MarkerArray, "markers", qos_profile("markers"))
+        self._pubs = (self._pub_hip, self._pub_clock, self._pub_top, self._pub_status,
+                      self._pub_markers)
+        self.counts = {pub.topic_name: 0 for pub in self._pubs}
+        self.create_subscription(JointState, "step_command", self._on_step_command,
+                                 qos_profile("step_command"))
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        # ranges, types and read_only are enforced by rclpy from the descriptors
+        self.add_post_set_parameters_callback(self._apply_parameters)
+
+        self._hip_cdr = ros_msgs.JointStateCdr(ros_msgs.HIP_STATE_JOINTS)
+        self._top_msg = JointState()
+        self._status_msg = DiagnosticStatus(name=self.get_fully_qualified_name(),
+                                            hardware_id=f"dp_walker/{self.model}")
+        self._markers = self._make_markers()
+
+        self._cond = threading.Condition()
+        self._stop = False
+        self.failed = False              # the loop thread died (it logged why)
+        self._thread: threading.Thread | None = None
+        self._episode = 0
+        self._base_ns = 0                # node sim time of the episode's t = 0
+        self._last_boundary_ns = 0       # node sim time of the last published boundary
+        self._anchor = None              # (wall ns, node sim ns) of the paced schedule
+        self._state = ""
+        self._last_good = None           # (step_angle, ankle_torque) last applied command
+        self._answered = False           # the latest TOP has its command
+        self._top_ns = 0                 # node sim time of the latest TOP
+        self._top_wall_ns = 0
+        self._waiting_warned = False
+        self._applied = self._rejected = self._timeouts = self._late = self._stale = 0
+        self._latency_us = -1             # wall time from publishing a TOP to its command
+        self._last_rejection = ""
+        self._status_dirty = False
+        self._status_wall_ns = 0
+        self._next_status_ns = 0
+        self._next_marker_ns = 0
+
+    # -- parameters -------------------------------------------------------------
+    def _declare(self, p: PlanarParams) -> None:
+        self.declare_parameter("model", "planar", ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="walker model to simulate", additional_constraints="one of: planar"))
+        for name, (default, desc) in {
+            "real_time_factor": _double(
+                "sim seconds per wall second; 1.0 = paced to the wall clock, "
+                "0.0 = lockstep, as fast as possible, waiting at each TOP for its command",
+                1.0, 0.0, 100.0),
+            "lockstep_max_factor": _double(
+                "lockstep only: the most sim seconds per wall second (0 = no limit); a limit "
+                "keeps a recorder on a small machine from falling behind", 0.0, 0.0, 1000.0),
+            "initial_pitch_rate": _double(
+                "stance pitch rate (rad/s) at the first TOP after start and after each reset; "
+                "0 = start from standing", 0.0, 0.0, p.max_pitch_rate),
+            "command_timeout": _double(
+                "s of wall time to wait for the step_command answering a TOP (lockstep: then apply "
+                "the last good command; paced: then warn)", 1.0, 0.01, 60.0),
+            "status_rate": _double("Hz of sim time at which status is published (also on every "
+                                   "change)", 5.0, 0.1, 100.0, read_only=True),
+            "marker_rate": _double("Hz of sim time at which markers are published; 0 = none",
+                                   30.0, 0.0, 100.0, read_only=True),
+        }.items():
+            self.declare_parameter(name, default, desc)
+        self.declare_parameter("wait_for_subscribers", 0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, read_only=True,
+            description="publish nothing until this many other nodes each subscribe to every "
+                        "topic the sim publishes (1: a recorder), so that they get every message",
+            integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
+
+    def _apply_parameters(self, params) -> None:
+        with self._cond:
+            for prm in params:
+                if prm.name == "real_time_factor":
+                    self._rtf = prm.value
+                    self._anchor = None
+                elif prm.name == "lockstep_max_factor":
+                    self._lockstep_max = prm.value
+                    self._anchor = None
+                elif prm.name == "initial_pitch_rate":
+                    self._initial_rate = prm.value
+                elif prm.name == "command_timeout":
+                    self._timeout_ns = int(prm.value * 1e9)
+            self._cond.notify_all()
+
+    # -- lifecycle ---------------------------------------------------------------
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._loop, name="walker_sim_loop", daemon=True)
+        self._thread.start()
+
+    def stop(self, ack_timeout: float | None = None) -> None:
+        """End the loop, publish a final status (state 'stopped') and let it be delivered.
+
+        Waits until every reliable subscriber has acknowledged everything sent,
+        at most ``ack_timeout`` s: by default 10 s when the node was told to
+        wait for subscribers (a recorder must get everything), else 0.5 s.
+        (Acknowledgements come with the publishers' heartbeats, every few seconds.)
+        """
+        if ack_timeout is None:
+            ack_timeout = 10.0 if self._wait_for else 0.5
+        with self._cond:
+            self._stop = True
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        with self._cond:
+            if not self._state:      # never started (waiting for a recorder): nothing to report
+                return
+            self._set_state("stopped")   # the totals
+        self._await_acks(ack_timeout)
+
+    # -- time -----------------------------------------------------------------------
+    @property
+    def sim_time_ns(self) -> int:
+        return self._base_ns + self.sim.time_ns
+
+    # -- callbacks (executor thread) ------------------------------------------------
+    def _on_step_command(self, msg: JointState) -> None:
+        stamp_ns = ros_msgs.join_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        try:
+            cmd = ros_msgs.parse_step_command(stamp_ns, msg.name, msg.position, msg.effort)
+        except ros_msgs.MessageError as e:
+            with self._cond:
+                self._reject(f"malformed step_command ignored: {e}")
+            return
+        with self._cond:
+            self._offer(cmd)
+
+    def _offer(self, cmd: ros_msgs.StepCommand) -> None:
+        """Apply a well-formed command if it answers the latest TOP (lock held)."""
+        sim = self.sim
+        if sim.fallen:
+            return self._reject("step_command ignored: the walker has fallen; call ~/reset")
+        if self._base_ns <= cmd.stamp_ns < self._top_ns:
+            # an answer to an earlier TOP (late, or a late-joining controller answering
+            # the latched history of top): harmless, so not a warning
+            self._stale += 1
+            self.get_logger().debug(f"stale step_command for {cmd.stamp_ns * 1e-9:.6f} s ignored")
+            return
+        if cmd.stamp_ns != self._top_ns:
+            return self._reject(f"step_command ignored: stamp {cmd.stamp_ns * 1e-9:.6f} s answers "
+                                f"no TOP (latest TOP: step {sim.step} at "
+                                f"{self._top_ns * 1e-9:.6f} s)")
+        if cmd.step_index is not None and cmd.step_index != sim.step:
+            return self._reject(f"step_command ignored: step_index {cmd.step_index} does not match "
+                                f"the TOP at that stamp (step {sim.step})")
+        if self._answered:
+            return self._reject(f"step_command ignored: TOP {sim.step} was already answered")
+        try:
+            sim.set_action(cmd.step_angle, cmd.ankle_torque)
+        except ValueError as e:
+            return self._reject(f"step_command ignored, last good command kept: {e}")
+        self._last_good = (cmd.step_angle, cmd.ankle_torque)
+        self._answered = True
+        self._applied += 1
+        self._latency_us = (self._now() - self._top_wall_ns) // 1000
+        if self.sim_time_ns != self._top_ns:
+            self._late += 1           # paced: the sim had moved on with the previous action
+        if self._state != "walking":
+            self._set_state("walking")
+        self._cond.notify_all()
+
+    def _reject(self, reason: str) -> None:
+        self._rejected += 1
+        self._last_rejection = reason
+        self._status_dirty = True
+        self.get_logger().warning(reason, throttle_duration_sec=1.0)
+
+    def _on_reset(self, request, response):
+        with self._cond:
+            try:
+                self._begin_episode(reset=True)
+            except ValueError as e:   # initial pitch rate outside the sim's range
+                response.success, response.message = False, str(e)
+                return response
+            self._cond.notify_all()
+            response.success = True
+            response.message = (f"reset to TOP 0 at sim time {self.sim_time_ns * 1e-9:.3f} s, "
+                                f"pitch rate {self._initial_rate} rad/s")
+        self.get_logger().info(response.message)
+        return response
+
+    # -- publishing (lock held) -----------------------------------------------------
+    def _count(self, pub) -> None:
+        self.counts[pub.topic_name] += 1
+
+    def _publish_boundary(self) -> None:
+        t = self.sim_time_ns
+        self._last_boundary_ns = t
+        self._pub_clock.publish(ros_msgs.clock_cdr(t))
+        self._count(self._pub_clock)
+        hip = self.sim.hip_state()
+        torque = 0.0 if self.sim.fallen else self.sim.ankle_torque
+        pos, vel, eff = ros_msgs.hip_state_values(hip, torque)
+        self._pub_hip.publish(self._hip_cdr.pack(t, pos, vel, eff))
+        self._count(self._pub_hip)
+        if self._marker_period_ns and t >= self._next_marker_ns:
+            self._next_marker_ns = t + self._marker_period_ns
+            self._publish_markers(hip, t)
+        if t >= self._next_status_ns:
+            self._publish_status()
+
+    def _publish_top(self) -> None:
+        t = self.sim_time_ns
+        self._top_ns = t
+        self._top_wall_ns = self._now()
+        self._answered = False
+        self._waiting_warned = False
+        names, pos, vel = ros_msgs.top_values(self.sim.step, self.sim.last_top_rate)
+        m = self._top_msg
+        m.header.stamp = _stamp(t)
+        m.name, m.position, m.velocity = list(names), pos, vel
+        self._pub_top.publish(m)
+        self._count(self._pub_top)
+
+    def _set_state(self, state: str) -> None:
+        self._state = state
+        self._publish_status()
+
+    def _publish_status(self) -> None:
+        sim = self.sim
+        t = self.sim_time_ns
+        self._next_status_ns = t + self._status_period_ns
+        self._status_wall_ns = self._now()
+        self._status_dirty = False
+        self._count(self._pub_status)     # this message counts itself
+        m = self._status_msg
+        m.level = LEVEL[self._state]
+        m.message = MESSAGE[self._state] if self._state != "fallen" else \
+            f"fallen ({sim.fall_reason}) at step {sim.step}; call ~/reset"
+        pairs = ros_msgs.status_values(
+            self._state, sim.step, t, sim.fallen, sim.fall_reason, self.model, sim.last_top_rate,
+            self.counts, extra={
+                "real_time_factor": self._rtf,
+                "step_angle": f"{sim.step_angle:.6f}", "ankle_torque": f"{sim.ankle_torque:.6f}",
+                "commands_applied": self._applied, "commands_late": self._late,
+                "commands_stale": self._stale, "commands_rejected": self._rejected,
+                "command_timeouts": self._timeouts,
+                "command_latency_us": self._latency_us, "last_rejection": self._last_rejection})
+        m.values = [KeyValue(key=k, value=v) for k, v in pairs]
+        self._pub_status.publish(m)
+
+    def _make_markers(self) -> MarkerArray:
+        def marker(i, ns, kind, rgb, scale):
+            mk = Marker(ns=ns, id=i, type=kind, action=Marker.ADD)
+            mk.header.frame_id = "world"
+            mk.pose.orientation.w = 1.0
+            mk.scale.x = mk.scale.y = mk.scale.z = scale
+            mk.color.r, mk.color.g, mk.color.b = rgb
+            mk.color.a = 1.0
+            return mk
+        return MarkerArray(markers=[
+            marker(0, "stance_leg", Marker.LINE_STRIP, (0.85, 0.1, 0.1), 0.03),
+            marker(1, "swing_leg", Marker.LINE_STRIP, (0.1, 0.3, 0.85), 0.03),
+            marker(2, "hip", Marker.SPHERE, (0.2, 0.2, 0.2), 0.12),
+            marker(3, "ground", Marker.LINE_STRIP, (0.4, 0.4, 0.4), 0.01),
+            marker(4, "ground_ticks", Marker.LINE_LIST, (0.4, 0.4, 0.4), 0.01),
+        ])
+
+    def _publish_markers(self, hip, t: int) -> None:
+        fig = ros_msgs.stick_figure(hip, self.sim.params.leg_length)
+        stamp = _stamp(t)
+        stance, swing, hip_mk, ground, ticks = self._markers.markers
+        for mk in self._markers.markers:
+            mk.header.stamp = stamp
+        stance.points = [Point(x=x, z=z) for x, z in fig["stance"]]
+        swing.points = [Point(x=x, z=z) for x, z in fig["swing"]]
+        hip_mk.pose.position.x, hip_mk.pose.position.z = fig["hip"]
+        ground.points = [Point(x=x, z=z) for x, z in fig["ground"]]
+        ticks.points = [Point(x=x, z=z) for x, z in fig["ticks"]]
+        self._pub_markers.publish(self._markers)
+        self._count(self._pub_markers)
+
+    # -- the simulation loop (its own thread) ------------------------------------------
+    def _begin_episode(self, reset: bool) -> None:
+        """Sim at TOP 0 (standing or initial_pitch_rate); publish its state (lock held)."""
+        if reset:
+            self.sim.reset(self._initial_rate)
+            # keep node sim time monotonic: the new episode starts 1 ms after the last boundary
+            self._base_ns = self._last_boundary_ns + TICK_NS
+            self._episode += 1
+        self._last_good = None
+        self._next_status_ns = self._base_ns      # status with the first boundary
+        self._next_marker_ns = self._base_ns
+        self._state = "standing"
+        self._publish_top()
+        self._publish_boundary()
+
+    def _loop(self) -> None:
+        try:
+            if self._wait_for and not self._gate():
+                return
+            with self._cond:
+                if self._stop:
+                    return
+                self._begin_episode(reset=False)
+            if self._wait_for:
+                self._confirm_start()
+            while True:
+                with self._cond:
+                    if self._stop:
+                        return
+                    episode = self._episode
+                    if not self._compute_tick():
+                        continue
+                    pace = self._rtf if self._rtf > 0.0 else self._lockstep_max
+                    if pace > 0.0:
+                        self._wait_until(self._deadline(self.sim_time_ns, pace))
+                        if self._stop:
+                            return
+                    if episode == self._episode and self.sim.at_boundary:
+                        self._publish_boundary()
+        except Exception as e:  # never die silently: the main thread exits on this
+            self.get_logger().fatal(f"simulation loop failed: {type(e).__name__}: {e}")
+            self.failed = True
+            raise
+
+    def _compute_tick(self) -> bool:
+        """Advance to the next 1 ms boundary, answering a TOP on the way (lock held).
+
+        Returns False when nothing was advanced (paused or interrupted).
+        """
+        sim = self.sim
+        lockstep = self._rtf <= 0.0
+        if sim.fallen and lockstep:
+            self._idle(0.2)               # paused until reset; keep status fresh
+            return False
+        while True:
+            if sim.awaiting_action and not self._answered and not sim.fallen:
+                if not self._await_command(lockstep):
+                    return False
+            for ev in sim.advance():
+                if ev.kind == "top":
+                    self._publish_top()
+                elif ev.kind == "fall":
+                    self.get_logger().error(
+                        f"fall at step {ev.step}, sim time {self.sim_time_ns * 1e-9:.3f} s: "
+                        f"{ev.reason}; stepping stops until ~/reset")
+                    self._set_state("fallen")
+            if sim.at_boundary:
+                return True
+
+    def _await_command(self, lockstep: bool) -> bool:
+        """Wait for the command answering the latest TOP (lock held, released while waiting).
+
+        Lockstep: up to command_timeout, then apply the last good command (or,
+        with none, keep waiting and warn).  Paced: only until the tick must be
+        finished; the previous action stays in force.  Returns False if the
+        wait was interrupted (stop, reset, mode change).
+        """
+        episode = self._episode
+        if not lockstep:
+            waited = self._now() - self._top_wall_ns
+            if waited > self._timeout_ns and not self._waiting_warned:
+                self._waiting_warned = True
+                self._timeouts += 1
+                self.get_logger().warning(
+                    f"no step_command for TOP {self.sim.step} within {self._timeout_ns * 1e-9:g} s; "
+                    f"keeping the previous action")
+                if self._state == "walking":
+                    self._set_state("waiting")
+            until = (self._deadline(self.sim_time_ns // TICK_NS * TICK_NS + TICK_NS, self._rtf)
+                     - _RT_MARGIN_NS)
+            while not self._answered and not self._stop and episode == self._episode:
+                left = until - self._now()
+                if left <= 0:
+                    break
+                self._cond.wait(left * 1e-9)
+            return not self._stop and episode == self._episode and self._rtf > 0.0
+        deadline = self._top_wall_ns + self._timeout_ns
+        while not self._answered:
+            if self._stop or episode != self._episode or self._rtf > 0.0:
+                return False
+            left = deadline - self._now()
+            if left <= 0:
+                step = self.sim.step
+                self._timeouts += 1
+                if self._last_good is not None:
+                    self.get_logger().warning(
+                        f"no step_command for TOP {step} within {self._timeout_ns * 1e-9:g} s; "
+                        f"applying the last command")
+                    self.sim.set_action(*self._last_good)
+                    self._answered = True
+                    self._publish_status()
+                    return True
+                self.get_logger().warning(
+                    f"no step_command for TOP {step} within {self._timeout_ns * 1e-9:g} s and no "
+                    f"previous command to apply; still waiting", throttle_duration_sec=10.0)
+                if self._state == "walking":
+                    self._set_state("waiting")
+                deadline = self._now() + self._timeout_ns
+                continue
+            self._idle(min(left * 1e-9, 0.2))
+        return True
+
+    def _idle(self, seconds: float) -> None:
+        self._cond.wait(seconds)
+        if self._status_dirty and self._now() - self._status_wall_ns > 200_000_000:
+            self._publish_status()
+
+    def _deadline(self, node_ns: int, factor: float) -> int:
+        """Wall time (monotonic ns) at which boundary ``node_ns`` is due at ``factor`` x real time.
+
+        More than 100 ms behind, the schedule restarts from now (with a
+        warning when paced; in lockstep the waits at TOPs are expected).
+        """
+        now = self._now()
+        if self._anchor is None:
+            self._anchor = (now, node_ns)
+        wall0, node0 = self._anchor
+        due = wall0 + int((node_ns - node0) / factor)
+        if now - due > _MAX_LAG_NS:
+            if self._rtf > 0.0:
+                self.get_logger().warning(
+                    f"paced loop {(now - due) * 1e-6:.0f} ms behind the wall clock; re-anchoring",
+                    throttle_duration_sec=5.0)
+            self._anchor = (now, node_ns)
+            due = now
+        return due
+
+    def _wait_until(self, wall_ns: int) -> None:
+        """Sleep to an absolute wall deadline, releasing the lock (woken early by stop)."""
+        while not self._stop:
+            left = wall_ns - self._now()
+            if left <= 0:
+                return
+            self._cond.wait(left * 1e-9)
+            if self._status_dirty and self._now() - self._status_wall_ns > 200_000_000:
+                self._status_dirty = False    # the next boundary's status carries it
+                self._next_status_ns = 0
+
+    def _gate(self) -> bool:
+        """Wait for ``wait_for_subscribers`` nodes on all the sim's topics; False if stopped first."""
+        next_log = 0.0
+        while not self._stop:
+            names = subscribed_to_all(self, self._pubs)
+            if len(names) >= self._wait_for:
+                self.get_logger().info(f"{', '.join(names)} subscribe to every topic; starting")
+                return True
+            if time.monotonic() >= next_log:
+                self.get_logger().info(f"waiting for {self._wait_for} node(s) to subscribe to all "
+                                       f"of {[pub.topic_name for pub in self._pubs]}")
+                next_log = time.monotonic() + 5.0
+            with self._cond:
+                self._cond.wait(0.02)
+        return False
+
+    def _confirm_start(self, timeout: float = 10.0) -> None:
+        """Hold the loop until the first messages are acknowledged.
+
+        A subscription that matched this publisher only after a message went
+        out never gets it (volatile), and seeing a subscription here does not
+        mean it has matched this side yet: the acknowledgement does.  They
+        come with the publisher's heartbeats, so this takes up to a few seconds.
+        """
+        t0 = time.monotonic()
+        if self._await_acks(timeout):
+            self.get_logger().info(f"first messages acknowledged after "
+                                   f"{time.monotonic() - t0:.2f} s")
+        else:
+            self.get_logger().warning(f"first messages not acknowledged within {timeout:g} s; "
+                                      f"a subscriber may have missed them")
+        with self._cond:
+            self._anchor = None            # paced: the schedule starts now
+
+    def _await_acks(self, timeout: float) -> bool:
+        """Wait (at most ``timeout`` s) until every reliable subscriber acknowledged everything."""
+        deadline = time.monotonic() + timeout
+        ok = True
+        for pub in self._pubs:
+            if not pub.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic()))):
+                self.get_logger().debug(f"{pub.topic_name}: not acknowledged within {timeout} s")
+                ok = False
+        return ok
+
+
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+
+
+def subscribed_to_all(node: Node, publishers) -> list:
+    """Names of the other nodes that subscribe to the topics of all ``publishers``.
+
+    A publisher that no subscription has matched yet means none; nodes whose
+    name is not known yet do not count.  (A node appears here once this
+    node's participant has discovered its subscriptions, which is when the
+    publishers match them.)
+    """
+    if not all(pub.get_subscription_count() > 0 for pub in publishers):
+        return []
+    me = (node.get_namespace(), node.get_name())
+    common = None
+    for pub in publishers:
+        subs = {(i.node_namespace, i.node_name) for i in
+                node.get_subscriptions_info_by_topic(pub.topic_name)
+                if i.node_name != UNKNOWN_NODE} - {me}
+        common = subs if common is None else common & subs
+        if not common:
+            return []
+    return [ns.rstrip("/") + "/" + name for ns, name in sorted(common)]
+
+
+def _stamp(t_ns: int) -> Time:
+    sec, nsec = ros_msgs.split_ns(t_ns)
+    return Time(sec=sec, nanosec=nsec)
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(args=None) -> int:
+    """Run the simulator node until SIGINT/SIGTERM; exit 0 after a clean stop."""
+    # rclpy's own signal handlers would shut the context down before the node
+    # could publish its final status, so SIGINT/SIGTERM raise KeyboardInterrupt
+    # here and the executor is spun in short slices to let them through.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+    signal.signal(signal.SIGINT, _raise_interrupt)
+    node = None
+    rc = 0
+    try:
+        node = SimNode()
+        # EventsExecutor: about half the callback latency of the SingleThreadedExecutor
+        # (its spin() never returns on Jazzy, so it is spun in slices)
+        executor = EventsExecutor()
+        executor.add_node(node)
+        node.start()
+        while rclpy.ok() and not node.failed:
+            executor.spin_once(timeout_sec=0.1)
+        if node.failed:
+            rc = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ConfigError, InvalidParameterValueException) as e:
+        rclpy.logging.get_logger("walker_sim").error(f"cannot start: {e}")
+        rc = 2
+    except InvalidParameterTypeException as e:
+        rclpy.logging.get_logger("walker_sim").error(
+            f"cannot start: {e} (doubles need a decimal point, e.g. real_time_factor:=0.0)")
+        rc = 2
+    finally:
+        if node is not None:
+            try:
+                node.stop()
+            except KeyboardInterrupt:
+                pass
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
