@@ -7,7 +7,6 @@ and of the demo's own accounting.
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import subprocess
@@ -22,8 +21,6 @@ from walker_dp_controller.demo import (PAPER_SCHEDULE, Segment, Step, analyse, f
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 
-HAVE_RECORDER = importlib.util.find_spec("walker_sim.record_node") is not None
-HAVE_BAGPLOT = importlib.util.find_spec("walker_sim.bagplot") is not None
 SETTLE_STEPS = 12          # the slowest switch (to v = 10) takes 11 TOPs
 
 
@@ -34,8 +31,6 @@ def demo(tmp_path_factory):
     argv = [exe("walker_demo"), "--fast", "--domain-id", "71", "--name", "run",
             "--bags-dir", str(tmp / "bags"), "--summary", str(tmp / "summary.json"),
             "--log-dir", str(tmp / "logs")]
-    if not HAVE_RECORDER:
-        argv.append("--no-record")
     proc = subprocess.run(argv, cwd=tmp, env=env, capture_output=True, text=True, timeout=240)
     summary = json.loads((tmp / "summary.json").read_text()) \
         if (tmp / "summary.json").exists() else {}
@@ -60,8 +55,6 @@ def test_demo_walks_the_schedule(demo):
     assert "| t (s) |" in proc.stdout and "steps to settle" in proc.stdout
 
 
-@pytest.mark.skipif(not HAVE_RECORDER, reason="walker_sim.record_node (walker_record) is not "
-                                              "installed yet: the demo ran with --no-record")
 def test_demo_bag_holds_every_sim_message(demo):
     proc, summary, tmp = demo
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -83,10 +76,28 @@ def test_demo_bag_holds_every_sim_message(demo):
     assert counts["/step_command"] == published["/top"]  # one answer per TOP
     assert counts["/cmd_vel"] >= len(PAPER_SCHEDULE)
     assert summary["bag_complete"] is True
-    if HAVE_BAGPLOT:
-        png = tmp / "bags" / "run" / "fig6.png"
-        assert png.stat().st_size > 10_000
-        assert summary["figure"] == str(png)
+    png = tmp / "bags" / "run" / "fig6.png"
+    assert png.stat().st_size > 10_000
+    assert summary["figure"] == str(png)
+
+
+def test_demo_bag_reads_back_with_the_mcap_library(demo):
+    """A second independent reader: mcap's, with its ROS 2 decoder, on the same bag."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    _proc, _summary, tmp = demo
+    mcap_file = tmp / "bags" / "run" / "run_0.mcap"
+    counts, rates = {}, []
+    with open(mcap_file, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None and summary.chunk_indexes      # finalized, indexed
+        for _schema, channel, _message, msg in reader.iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/top":
+                rates.append(msg.velocity[list(msg.name).index("stance_pitch")])
+    assert counts["/hip_state"] >= 30_000 and counts["/top"] == len(rates) > 50
+    assert rates[0] == 0.0 and max(rates) > 1.7    # from standing up to the v = 10 policy
 
 
 def _steps(rates, phi=0.5, dt=0.5):
