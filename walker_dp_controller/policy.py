@@ -80,7 +80,10 @@ class PolicyTable:
         if pts.ndim == 0:
             pts = pts[None]
         index, weight = self.grid.weights(pts)
-        return {k: np.sum(a.reshape(-1)[index] * weight, axis=-1) for k, a in self.actions.items()}
+        # a convex combination stays inside the table's range; clipping removes the
+        # last-bit overshoot (1 + 2e-16 N m) that an actuator-limit check would refuse
+        return {k: np.clip(np.sum(a.reshape(-1)[index] * weight, axis=-1), a.min(), a.max())
+                for k, a in self.actions.items()}
 
     def action(self, *state) -> tuple:
         """Scalar convenience: actions (in ``action_names`` order) at one state."""
@@ -303,7 +306,8 @@ class BlendedPolicy:
 
     def lookup(self, state) -> dict:
         a, b = self.lo.lookup(state), self.hi.lookup(state)
-        return {k: (1 - self.weight) * a[k] + self.weight * b[k] for k in a}
+        return {k: np.clip((1 - self.weight) * a[k] + self.weight * b[k],
+                           np.minimum(a[k], b[k]), np.maximum(a[k], b[k])) for k in a}
 
     def action(self, *state) -> tuple:
         out = self.lookup(np.asarray(state, dtype=float))

@@ -106,9 +106,11 @@ class Simulator:
         p = self.params
         if not (math.isfinite(step_angle) and 0.0 < step_angle < p.max_step_angle):
             raise ValueError(f"step_angle must be in (0, {p.max_step_angle}) rad, got {step_angle!r}")
-        if not (math.isfinite(ankle_torque) and abs(ankle_torque) <= p.max_ankle_torque):
+        if not (math.isfinite(ankle_torque) and abs(ankle_torque) <= p.max_ankle_torque + 1e-9):
             raise ValueError(f"ankle_torque must be in [-{p.max_ankle_torque}, {p.max_ankle_torque}] N m, "
                              f"got {ankle_torque!r}")
+        # rounding of an interpolated saturated torque (1 + 2e-16) is clamped, not refused
+        ankle_torque = max(-p.max_ankle_torque, min(p.max_ankle_torque, ankle_torque))
         self.step_angle = float(step_angle)
         self.ankle_torque = float(ankle_torque)
         self.awaiting_action = False
