@@ -34,8 +34,8 @@ STEP_COMMAND_JOINTS = ("hip_pitch", "stance_pitch", "hip_roll", "torso_pitch", "
 #: latched ones (transient local, depth 1) give a late subscriber the latest
 #: TOP, status or active policy.
 TOPIC_QOS = {
-    "hip_state": (5000, False),
-    "/clock": (5000, False),
+    "hip_state": (20000, False),
+    "/clock": (20000, False),
     "top": (100, True),
     "status": (100, True),
     "markers": (100, False),

@@ -69,6 +69,9 @@ MESSAGE = {"walking": "walking", "standing": "waiting for command (standing)",
            "waiting": "waiting for command", "stopped": "simulator stopped",
            "fallen": "fallen; call ~/reset"}
 
+# The loop thread and the executor share the GIL: a short switch interval lets a
+# step_command callback run within ~0.2 ms instead of up to the default 5 ms.
+SWITCH_INTERVAL_S = 0.0002
 _RT_MARGIN_NS = 200_000        # wall time kept to finish a tick after waiting for a command
 _MAX_LAG_NS = 100_000_000      # paced loop behind by more than this: re-anchor, warn
 
@@ -624,6 +627,7 @@ def main(args=None) -> int:
     # rclpy's own signal handlers would shut the context down before the node
     # could publish its final status, so SIGINT/SIGTERM raise KeyboardInterrupt
     # here and the executor is spun in short slices to let them through.
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGTERM, _raise_interrupt)
     signal.signal(signal.SIGINT, _raise_interrupt)
