@@ -35,9 +35,11 @@ bench: $(STAMP)
 policies: $(STAMP)
 	$(VENV)/bin/walker_dp solve --model planar --out policies/planar
 	$(VENV)/bin/walker_dp solve-stand --out policies/planar_stand
+	$(PY) -m walker_dp_controller.torso_cli solve-both --out policies
 
 figures: $(STAMP)
 	$(VENV)/bin/walker_dp plot --model planar --out docs/figures
+	$(VENV)/bin/walker_dp plot --model torso --out docs/figures
 
 clean:
 	rm -rf build install log .pytest_cache

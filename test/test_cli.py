@@ -85,3 +85,27 @@ def test_plot_writes_the_figures(tmp_path):
         assert f.is_file() and f.stat().st_size > 100
         if name.endswith(".png"):
             assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("model", ["torso", "torso-vertical"])
+def test_torso_equilibria_json_keeps_the_planar_keys_and_adds_the_torso_angle(model):
+    rows = json.loads(run("equilibria", "--model", model, "--json").stdout)
+    assert len(rows) >= 15
+    for r in rows:
+        assert set(r) == {"v", "top_pitch_rate", "step_angle", "ankle_torque", "step_time",
+                          "forward_speed", "torso_angle"}
+    if model == "torso-vertical":
+        assert all(r["torso_angle"] == 0.0 for r in rows)
+
+
+def test_torso_stepmap_json():
+    out = json.loads(run("stepmap", "--model", "torso", "--state", "pitch_rate=1.0", "torso_angle=0.05",
+                         "--action", "step_angle=0.6", "ankle_torque=0.5", "torso_target=0.1",
+                         "--json").stdout)
+    assert set(out) == {"next_state", "step_time", "fell", "reason"}
+    assert set(out["next_state"]) == {"pitch_rate", "torso_angle", "torso_rate"}
+    assert out["fell"] is False and 0.9 < out["next_state"]["pitch_rate"] < 1.3
+    assert abs(out["next_state"]["torso_angle"] - 0.1) < 0.02   # the servo reached its target
+    p = run("stepmap", "--model", "torso", "--state", "pitch_rate=1.0", "--action", "step_angle=0.6",
+            "ankle_torque=0.5", "torso_target=0.1", check=False)
+    assert p.returncode == 2 and "torso_angle" in p.stderr

@@ -59,7 +59,9 @@ def _assignments(items, allowed, what) -> dict:
     return out
 
 
-MODELS = ("planar",)
+from . import torso_cli  # noqa: E402  (pure: imports its heavy parts lazily)
+
+MODELS = torso_cli.add_torso_models(("planar",))
 
 
 def _check_model(args):
@@ -97,6 +99,12 @@ def cmd_solve(args):
     velocities = args.velocities or list(PAPER_VELOCITIES)
     if any(v <= 0 for v in velocities):
         raise CliError("velocities must be positive (m/s)")
+    _check_model(args)
+    if torso_cli.is_torso_model(args.model):
+        pols, timings = torso_cli.solve(args.model, args.out, args.velocities, discount=args.discount,
+                                        method=args.method, progress=not args.quiet)
+        print(f"solved {len(pols)} {args.model} policies; wrote {args.out}")
+        return 0
     problem = _problem(args)
     opts = SolverOptions(discount=args.discount, method=args.method)
     pols, timings = design_library(problem, velocities, args.out, opts, progress=not args.quiet)
@@ -127,6 +135,10 @@ def _equilibrium_rows(lib):
 
 
 def cmd_equilibria(args):
+    if torso_cli.is_torso_model(args.model):
+        rows = torso_cli.equilibria_rows(_library(args))
+        print(json.dumps(rows, indent=2) if args.json else torso_cli.format_equilibria(rows, args.model))
+        return 0
     rows = _equilibrium_rows(_library(args))
     if args.json:
         print(json.dumps(rows, indent=2))
@@ -144,6 +156,12 @@ def cmd_equilibria(args):
 def cmd_stepmap(args):
     from walker_sim.models import planar
     _check_model(args)
+    if torso_cli.is_torso_model(args.model):
+        st = _assignments(args.state, torso_cli.STATE_NAMES, "state")
+        ac = _assignments(args.action, torso_cli.ACTION_NAMES, "action")
+        out = torso_cli.stepmap_json(st, ac)
+        print(json.dumps(out) if args.json else out)
+        return 0
     st = _assignments(args.state, ("pitch_rate",), "state")
     ac = _assignments(args.action, ("step_angle", "ankle_torque"), "action")
     r = planar.step_map(st["pitch_rate"], ac["step_angle"], ac["ankle_torque"])
@@ -166,6 +184,9 @@ def _schedule_run(args):
             lib.by_v(v)
     except KeyError as e:
         raise CliError(f"{e.args[0]}; the schedule names policies by their design v") from None
+    if torso_cli.is_torso_model(args.model):
+        run, rows = torso_cli.simulate(lib, args.schedule, args.hold, args.initial_pitch_rate)
+        return lib, run, rows
     run = run_schedule(lib, args.schedule, args.hold, initial_pitch_rate=args.initial_pitch_rate)
     return lib, run, settle_table(run)
 
@@ -173,7 +194,9 @@ def _schedule_run(args):
 def cmd_simulate(args):
     from .closed_loop import format_settle_table
     _lib, run, rows = _schedule_run(args)
-    if args.json:
+    if args.json and torso_cli.is_torso_model(args.model):
+        print(json.dumps(torso_cli.run_json(run, rows)))
+    elif args.json:
         print(json.dumps({"fell": run.fell, "fall_reason": run.fall_reason, "segments": rows,
                           "tops": {"time": run.top_time.tolist(),
                                    "pitch_rate": run.top_pitch_rate.tolist(),
@@ -190,6 +213,17 @@ def cmd_simulate(args):
 def cmd_plot(args):
     from . import figures
     from .closed_loop import format_settle_table
+    _check_model(args)
+    if torso_cli.is_torso_model(args.model):
+        # Figs. 9-11 have their own schedules (the paper's); --policies is the root of both sets
+        res = torso_cli.plot(args.out, *((Path(args.policies) / "torso", Path(args.policies) / "torso_vertical")
+                                         if args.policies else ()))
+        print(res["fig9_settle"])
+        print(res["fig11_settle"])
+        print(json.dumps(res["claims"], indent=2))
+        for f in res["files"]:
+            print(f"wrote {f}")
+        return 0
     lib, run, rows = _schedule_run(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -237,7 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     def model_arg(sp):
-        sp.add_argument("--model", default="planar", help="walker model (planar)")
+        sp.add_argument("--model", default="planar",
+                        help="walker model: planar, torso or torso-vertical (torso held vertical)")
 
     def grid_args(sp):
         sp.add_argument("--states", type=int, default=301,

@@ -1,7 +1,7 @@
 """Walker models: one module per walker, shared by the simulator and the DP solver."""
-from . import planar
+from . import planar, torso
 
-MODELS = {"planar": planar}
+MODELS = {"planar": planar, "torso": torso}
 
 
 def get_model(name: str):

@@ -1,0 +1,91 @@
+"""The paper's figures for the walker with a torso (Figs. 9-11), drawn with matplotlib (Agg)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def fig_torso_schedule(run, path, title):
+    """Three panels: TOP pitch rate (actual, desired), step angle and torque, torso (desired, actual)."""
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    a1.step(run.top_time, run.desired_pitch_rate, "k--", where="post", label="desired")
+    a1.plot(run.top_time, run.top_pitch_rate, "r-", marker=".", label="actual")
+    a1.set_ylabel("TOP pitch rate (rad/s)")
+    a1.legend(loc="lower right")
+    a1.set_title(title)
+    a2.step(run.top_time, run.step_angle, "r--", where="post", label="step angle (rad)")
+    a2.step(run.top_time, run.ankle_torque, "b-", where="post", label="ankle torque (N m)")
+    a2.set_ylabel("command")
+    a2.legend(loc="lower right")
+    a3.step(run.top_time, run.torso_target, "k--", where="post", label="desired torso angle")
+    a3.plot(run.trace_time, run.trace_torso, "r-", lw=1, label="actual torso angle")
+    a3.set_ylabel("torso angle (rad, + forward)")
+    a3.set_xlabel("time (s)")
+    a3.legend(loc="lower right")
+    for a in (a1, a2, a3):
+        a.grid(alpha=0.3)
+        for t0, _t1, _v in run.segments[1:]:
+            a.axvline(t0, color="0.7", lw=0.8)
+    if run.fell:
+        a1.text(0.02, 0.9, f"fell: {run.fall_reason}", transform=a1.transAxes, color="red")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _eq_arrays(lib):
+    pols = sorted(lib.policies, key=lambda p: p.v)
+    keys = ("top_pitch_rate", "ankle_torque", "step_angle", "torso_angle", "forward_speed")
+    return {k: np.array([p.equilibrium[k] for p in pols]) for k in keys} | {"v": np.array([p.v for p in pols])}
+
+
+def fig_steady_commands(lib_torso, lib_vertical, path, paper_v_max: float = 10.0):
+    """Fig. 10: steady-state commands against steady TOP pitch rate, torso used vs held vertical.
+
+    Policies designed for v above ``paper_v_max`` (beyond the paper's set)
+    are drawn with open markers.
+    """
+    t, vv = _eq_arrays(lib_torso), _eq_arrays(lib_vertical)
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    ax.plot(t["top_pitch_rate"], t["ankle_torque"], "r-", lw=3, label="ankle torque (N m), torso used")
+    ax.plot(t["top_pitch_rate"], t["step_angle"], "b-.", lw=3, label="step angle (rad), torso used")
+    ax.plot(t["top_pitch_rate"], t["torso_angle"], "g--", lw=3, label="torso angle (rad), torso used")
+    ax.plot(vv["top_pitch_rate"], vv["ankle_torque"], "m-", lw=1, label="ankle torque (N m), torso vertical")
+    ax.plot(vv["top_pitch_rate"], vv["step_angle"], "k-.", lw=1, label="step angle (rad), torso vertical")
+    for d, ms in ((t, 7), (vv, 4)):
+        extra = d["v"] > paper_v_max + 1e-9
+        for key, c in (("ankle_torque", "r" if d is t else "m"), ("step_angle", "b" if d is t else "k"),
+                       ("torso_angle", "g")):
+            if d is vv and key == "torso_angle":
+                continue
+            ax.plot(d["top_pitch_rate"][~extra], d[key][~extra], "o", color=c, ms=ms * 0.6)
+            ax.plot(d["top_pitch_rate"][extra], d[key][extra], "o", mfc="none", color=c, ms=ms)
+    ax.set_xlabel("steady-state TOP pitch angular velocity (rad/s)")
+    ax.set_ylabel("command")
+    ax.set_title("Fig. 10: steady-state commands, torso used (thick) vs held vertical (thin)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.text(0.99, 0.02, f"open markers: v > {paper_v_max:g} m/s (beyond the paper's set)",
+            transform=ax.transAxes, ha="right", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def torso_figures(lib_torso, lib_vertical, run9, run11, out_dir) -> list:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return [
+        fig_torso_schedule(run9, out / "fig9_torso_velocity_switching.png",
+                           "Fig. 9: velocity switching, walker with torso"),
+        fig_steady_commands(lib_torso, lib_vertical, out / "fig10_torso_steady_commands.png"),
+        fig_torso_schedule(run11, out / "fig11_torso_large_changes.png",
+                           "Fig. 11: large velocity changes, walker with torso"),
+    ]
