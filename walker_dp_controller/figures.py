@@ -19,13 +19,19 @@ def _policy_curves(lib, n=601):
         yield p, x, acts, r
 
 
+def _curve_style(policy, i, n, cmap):
+    """The paper's highlight: v = 2.5 red dashed, the others along a colour map."""
+    if abs(policy.v - 2.5) < 1e-9:
+        return dict(color="red", ls="--", lw=2)
+    return dict(color=cmap(i / max(1, n - 1)), lw=1)
+
+
 def _law_figure(lib, key, ylabel, title, path):
     fig, ax = plt.subplots(figsize=(7, 4.5))
     cmap = plt.get_cmap("viridis")
     pols = sorted(lib.policies, key=lambda p: p.v)
     for i, (p, x, acts, _r) in enumerate(_policy_curves(lib)):
-        style = dict(color="red", ls="--", lw=2) if abs(p.v - 2.5) < 1e-9 else \
-            dict(color=cmap(i / max(1, len(pols) - 1)), lw=1)
+        style = _curve_style(p, i, len(pols), cmap)
         ax.plot(x, acts[key], label=f"v={p.v:g}", **style)
         e = p.equilibrium
         ax.plot(e["top_pitch_rate"], e[key], "ko", ms=4)
@@ -45,8 +51,7 @@ def fig_return_maps(lib, path):
     cmap = plt.get_cmap("viridis")
     pols = sorted(lib.policies, key=lambda p: p.v)
     for i, (p, x, _acts, r) in enumerate(_policy_curves(lib)):
-        style = dict(color="red", ls="--", lw=2) if abs(p.v - 2.5) < 1e-9 else \
-            dict(color=cmap(i / max(1, len(pols) - 1)), lw=1)
+        style = _curve_style(p, i, len(pols), cmap)
         ax.plot(x, r.next_pitch_rate, label=f"v={p.v:g}", **style)
         e = p.equilibrium
         ax.plot(e["top_pitch_rate"], e["top_pitch_rate"], "ko", ms=4)
