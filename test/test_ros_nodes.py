@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import subprocess
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -404,3 +405,44 @@ def test_real_time_publishes_hip_state_and_clock(ros, tmp_path):
     assert joint(h[-1], "hip_x") > 0.0
     c = [m.clock.sec * 1_000_000_000 + m.clock.nanosec for m in clocks[-400:]]
     assert all(b - a == 1_000_000 for a, b in zip(c, c[1:]))
+
+
+@pytest.mark.parametrize("domain, params, speed_of", [
+    (72, ("controller_type:=gain_scheduled",), lambda lib: lib.by_v(2.5).equilibrium["forward_speed"]),
+    (73, ("controller_type:=lqr",), lambda lib: lib.by_v(2.5).equilibrium["forward_speed"]),
+    (74, ("speed_mode:=blend",), lambda lib: 0.5 * (lib.by_v(2.5).equilibrium["forward_speed"]
+                                                    + lib.by_v(3.0).equilibrium["forward_speed"])),
+])
+def test_controller_types_and_speed_blending_reach_the_command(ros, tmp_path, domain, params, speed_of):
+    """controller_type / speed_mode across processes: the walker settles where the law says."""
+    from walker_dp_controller.control_laws import LawFactory
+    from walker_dp_controller.ros_msgs import choose_policy
+    env, probe = ros(domain)
+    w = Walker(probe)
+    speed = speed_of(LIB)
+    kind = params[0].split(":=")[1] if params[0].startswith("controller_type") else "dp"
+    mode = "blend" if "speed_mode:=blend" in params else "nearest"
+    law = LawFactory(LIB, kind, mode).law_for(choose_policy(LIB, speed).index, speed)
+    target = law.equilibrium["top_pitch_rate"]
+    with sim_proc(env, tmp_path, "real_time_factor:=0.0") as sim:
+        probe.wait_for(lambda: w.tops, 30, "TOP 0", [sim])
+        with controller_proc(env, tmp_path, "wait_for_subscribers:=1", f"initial_speed:={speed!r}",
+                             *params) as ctl:
+            procs = [sim, ctl]
+            probe.wait_for(lambda: len(w.tops) >= 16, 60, "16 TOPs from standing", procs)
+            assert settled_within(w.rates(), 0, target, steps=12), (w.rates(), target)
+            body = json.loads(w.active[-1].data)
+            assert math.isclose(body["top_pitch_rate"], target)
+            if mode == "blend":   # tracks the commanded speed itself, not the nearest policy's
+                assert body["forward_speed"] == pytest.approx(speed, rel=0.03)
+                assert not any(math.isclose(body["forward_speed"], s) for s in LIB.speeds)
+            assert sim.stop() == 0 and ctl.stop() == 0
+
+
+def test_blend_needs_the_dp_tables(tmp_path):
+    """speed_mode:=blend with a linear law is a configuration error: exit 1 with a message."""
+    env = ros_env(75, tmp_path / "ros_log")
+    p = subprocess.run([exe("walker_dp_controller"), "--ros-args", "-p", "controller_type:=lqr",
+                        "-p", "speed_mode:=blend"], env=env, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 1
+    assert "only available with controller_type 'dp'" in p.stdout + p.stderr

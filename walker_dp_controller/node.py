@@ -31,6 +31,7 @@ from std_msgs.msg import String
 from walker_sim import ros_msgs as wire
 from walker_sim.sim_node import qos_profile, subscribed_to_all
 
+from .control_laws import CONTROLLER_TYPES, SPEED_MODES, LawFactory
 from .paths import default_policy_dir
 from .policy import PolicyFileError, PolicyLibrary
 from .ros_msgs import active_policy_json, choose_policy
@@ -60,6 +61,16 @@ class DpControllerNode(Node):
             description="m/s forward speed whose policy is active until the first cmd_vel "
                         "(nearest equilibrium speed; clamped to the library's range)",
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0, step=0.0)]))
+        self.declare_parameter("controller_type", "dp", ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="dp = the DP tables; gain_scheduled = linear laws fitted to them around each "
+                        "equilibrium; lqr = LQR on the linearised return map",
+            additional_constraints="one of: " + ", ".join(CONTROLLER_TYPES)))
+        self.declare_parameter("speed_mode", "nearest", ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="nearest = the policy whose equilibrium speed is closest; blend = mix the "
+                        "two bracketing policies to track any speed in range (dp only)",
+            additional_constraints="one of: " + ", ".join(SPEED_MODES)))
         self.declare_parameter("wait_for_subscribers", 0, ParameterDescriptor(
             type=ParameterType.PARAMETER_INTEGER, read_only=True,
             description="publish nothing (TOPs wait) until this many other nodes each subscribe "
@@ -78,6 +89,11 @@ class DpControllerNode(Node):
         if library.model != self.model:
             raise ConfigError(f"the policies are for model {library.model!r}, not {self.model!r}")
         self.library = library
+        try:
+            self._laws = LawFactory(library, self.get_parameter("controller_type").value,
+                                    self.get_parameter("speed_mode").value)
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
 
         self._pub_cmd = self.create_publisher(JointState, "step_command", qos_profile("step_command"))
         self._pub_active = self.create_publisher(String, "active_policy", qos_profile("active_policy"))
@@ -159,7 +175,8 @@ class DpControllerNode(Node):
             self.get_logger().info(
                 f"policy v={choice.policy.v:g}: equilibrium {eq['forward_speed']:.3f} m/s, "
                 f"TOP pitch rate {eq['top_pitch_rate']:.3f} rad/s (commanded {speed:g} m/s)")
-        self._index, self._policy, self._commanded = choice.index, choice.policy, choice.commanded_speed
+        self._index, self._commanded = choice.index, choice.commanded_speed
+        self._policy = self._laws.law_for(choice.index, choice.used_speed)
         if self._open:
             self._publish_active()
 
