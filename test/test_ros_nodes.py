@@ -446,3 +446,39 @@ def test_blend_needs_the_dp_tables(tmp_path):
                         "-p", "speed_mode:=blend"], env=env, capture_output=True, text=True, timeout=60)
     assert p.returncode == 1
     assert "only available with controller_type 'dp'" in p.stdout + p.stderr
+
+
+def test_walk_stop_stand_walk_across_processes(ros, tmp_path):
+    """cmd_vel 0 stops the walker (one stopping step, then the 1 ms standing law that the
+    controller hands over on stand_law), it stands 60 s of sim time, and walks again."""
+    env, probe = ros(76)
+    w = Walker(probe)
+    fast, target = LIB.by_v(10.0), LIB.by_v(2.5)
+    with sim_proc(env, tmp_path, "real_time_factor:=0.0", "status_rate:=20.0") as sim:
+        probe.wait_for(lambda: w.tops, 30, "TOP 0", [sim])
+        with controller_proc(env, tmp_path, "wait_for_subscribers:=1",
+                             f"initial_speed:={fast.equilibrium['forward_speed']!r}") as ctl:
+            procs = [sim, ctl]
+            probe.wait_for(lambda: len(w.tops) >= 15, 60, "15 TOPs at v = 10", procs)
+            w.send_speed(0.0)
+            st = w.wait_status(lambda s: s.get("state") == "balancing", "the standing law", procs, 30)
+            stop_top = stamp_ns(w.tops[-1]) * 1e-9        # the TOP that got the stopping step
+            n_tops = len(w.tops)
+
+            def at_rest(s):
+                return (s.get("state") == "balancing" and abs(float(s["stance_pitch"])) < 0.02
+                        and abs(float(s["stance_pitch_rate"])) < 0.02)
+            st = w.wait_status(at_rest, "at rest", procs, 30)
+            rest_t = float(st["sim_time"])
+            assert rest_t - stop_top <= 5.0                 # at rest within 5 s of the stop
+            st = w.wait_status(lambda s: float(s["sim_time"]) >= rest_t + 60.0, "60 s standing",
+                               procs, 120)
+            standing = [status_values(m) for m in w.status]
+            standing = [s for s in standing if rest_t <= float(s["sim_time"]) <= rest_t + 60.0]
+            assert len(standing) > 1000 and all(at_rest(s) for s in standing)
+            assert len(w.tops) == n_tops                    # no TOPs while standing
+            w.send_speed(target.equilibrium["forward_speed"])
+            probe.wait_for(lambda: len(w.tops) >= n_tops + 14, 60, "14 TOPs walking again", procs)
+            assert settled_within(w.rates(), n_tops, target.equilibrium["top_pitch_rate"])
+            assert w.last_status()["fallen"] == "false"
+            assert sim.stop() == 0 and ctl.stop() == 0

@@ -14,6 +14,7 @@ error and a non-zero exit).  See ``docs/ros_interface.md``.
 """
 from __future__ import annotations
 
+import math
 import sys
 import time
 
@@ -26,7 +27,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 from walker_sim import ros_msgs as wire
 from walker_sim.sim_node import qos_profile, subscribed_to_all
@@ -71,6 +72,10 @@ class DpControllerNode(Node):
             description="nearest = the policy whose equilibrium speed is closest; blend = mix the "
                         "two bracketing policies to track any speed in range (dp only)",
             additional_constraints="one of: " + ", ".join(SPEED_MODES)))
+        self.declare_parameter("stand_policy_dir", "", ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="directory of the 1 ms standing law (cmd_vel 0 = stop and stand); "
+                        "empty = the shipped policies/planar_stand"))
         self.declare_parameter("wait_for_subscribers", 0, ParameterDescriptor(
             type=ParameterType.PARAMETER_INTEGER, read_only=True,
             description="publish nothing (TOPs wait) until this many other nodes each subscribe "
@@ -95,7 +100,13 @@ class DpControllerNode(Node):
         except ValueError as e:
             raise ConfigError(str(e)) from None
 
+        from .standing import load_standing_law
+        stand_dir = self.get_parameter("stand_policy_dir").value or None
+        self._stand = load_standing_law(stand_dir)   # PolicyFileError: refused at start
+        self._mode = "walk"              # 'walk', 'stopping' (stop at the next TOP), 'standing'
         self._pub_cmd = self.create_publisher(JointState, "step_command", qos_profile("step_command"))
+        self._pub_stand = self.create_publisher(Float64MultiArray, "stand_law", qos_profile("stand_law"))
+        self._publish_stand_law()
         self._pub_active = self.create_publisher(String, "active_policy", qos_profile("active_policy"))
         # depth 1: a late joiner takes the newest of top's latched history
         self.create_subscription(JointState, "top", self._on_top, qos_profile("top", depth=1))
@@ -147,9 +158,24 @@ class DpControllerNode(Node):
         if top.stamp_ns == self._last_top_ns:
             return                          # the same TOP again: it has its one answer
         self._last_top_ns = top.stamp_ns
-        acts = self._policy.lookup([top.pitch_rate])
-        names, pos, eff = wire.step_command_values(float(acts["step_angle"]),
-                                                   float(acts["ankle_torque"]), top.step)
+        stand = None
+        if self._mode == "stopping":
+            from .standing import stopping_step
+            stand = stopping_step(top.pitch_rate, self._stand)
+        if stand is not None:
+            names, pos, eff = wire.step_command_values(stand[0], stand[1], top.step)
+            names, pos, eff = list(names) + ["stand"], pos + [1.0], eff + [0.0]
+            self._mode = "standing"
+            self.get_logger().info(f"stopping step at TOP {top.step} ({top.pitch_rate:.3f} rad/s): "
+                                   f"step angle {stand[0]:.2f} rad, torque {stand[1]:+.2f} N m; "
+                                   f"then standing")
+        else:
+            # walking, or stopping but no single step reaches the standing basin: walk slowest
+            law = self._laws.law_for(0, self.library.speed_range[0]) if self._mode == "stopping" \
+                else self._policy
+            acts = law.lookup([top.pitch_rate])
+            names, pos, eff = wire.step_command_values(float(acts["step_angle"]),
+                                                       float(acts["ankle_torque"]), top.step)
         m = self._cmd
         m.header.stamp = msg.header.stamp
         m.name, m.position, m.effort = list(names), pos, eff
@@ -157,7 +183,32 @@ class DpControllerNode(Node):
         self.answered += 1
 
     def _on_cmd_vel(self, msg: Twist) -> None:
-        self._switch(msg.linear.x)
+        speed = msg.linear.x
+        if speed == 0.0:                     # REP 103 twist of zero: stop and stand
+            if self._mode == "walk":
+                self._mode = "stopping"
+                self.get_logger().info("cmd_vel 0: stopping at the next TOP, then standing")
+            return
+        if self._mode == "standing" and math.isfinite(speed):
+            names, pos, eff = wire.start_command_values()
+            m = JointState()
+            m.header.stamp = self.get_clock().now().to_msg()
+            m.name, m.position, m.effort = names, pos, eff
+            self._pub_cmd.publish(m)
+            self.get_logger().info(f"cmd_vel {speed:g} m/s: start walking from standing")
+        if math.isfinite(speed):
+            self._mode = "walk"
+        self._switch(speed)
+
+    def _publish_stand_law(self) -> None:
+        table = self._stand.table
+        th, om = table.state_axes
+        dims, offset, data = wire.stand_law_values(th, om, table.actions["ankle_torque"].reshape(-1))
+        m = Float64MultiArray()
+        m.layout.dim = [MultiArrayDimension(label=n, size=int(sz), stride=int(st)) for n, sz, st in dims]
+        m.layout.data_offset = offset
+        m.data = data
+        self._pub_stand.publish(m)
 
     def _switch(self, speed: float) -> None:
         try:

@@ -53,6 +53,7 @@ DEFAULT_TOPICS = {
     "cmd_vel": "geometry_msgs/msg/Twist",
     "active_policy": "std_msgs/msg/String",             # transient local
     "markers": "visualization_msgs/msg/MarkerArray",    # ~30 Hz
+    "stand_law": "std_msgs/msg/Float64MultiArray",      # once, transient local (the standing law)
     "/clock": "rosgraph_msgs/msg/Clock",                # 1 kHz of sim time
 }
 # the topics whose publishers keep their last messages for late subscribers (the project's

@@ -42,6 +42,7 @@ TOPIC_QOS = {
     "step_command": (10, False),
     "cmd_vel": (10, False),
     "active_policy": (1, True),
+    "stand_law": (1, True),
 }
 
 _ENCAPSULATION_CDR_LE = b"\x00\x01\x00\x00"
@@ -161,6 +162,7 @@ class StepCommand:
     step_index: int | None = None      # TOP answered, if given
     lateral_step_angle: float = 0.0    # rad, hip_roll position (0 for planar)
     torso_pitch: float = 0.0           # rad, torso_pitch position (0 for planar)
+    stand: bool = False                # 'stand' position 1: after this step, the standing law
 
 
 def _table(names, values, what: str) -> dict:
@@ -217,8 +219,50 @@ def parse_step_command(stamp_ns: int, names, position, effort, planar: bool = Tr
     torso = _finite(pos.get("torso_pitch", 0.0), "torso_pitch")
     if planar and (abs(roll) > 1e-9 or abs(torso) > 1e-9):
         raise MessageError(f"the planar model takes no hip_roll/torso_pitch (got {roll}, {torso})")
+    stand = _finite(pos.get("stand", 0.0), "stand") > 0.5
     return StepCommand(int(stamp_ns), _finite(pos["hip_pitch"], "step angle"),
-                       _finite(eff["stance_pitch"], "ankle torque"), step_index, roll, torso)
+                       _finite(eff["stance_pitch"], "ankle torque"), step_index, roll, torso, stand)
+
+
+def is_start_command(names, position) -> bool:
+    """A ``step_command`` whose only entry is ``start`` with position 1: leave standing."""
+    return list(names) == ["start"] and len(position) == 1 and position[0] == 1.0
+
+
+def start_command_values() -> tuple:
+    """(names, position, effort) of the command that releases the standing walker."""
+    return ["start"], [1.0], [0.0]
+
+
+def stand_law_values(theta_axis, omega_axis, torque_table) -> tuple:
+    """``stand_law`` (std_msgs/Float64MultiArray) content: (dims, data_offset, data).
+
+    dims: ``stance_pitch`` (size n) and ``stance_pitch_rate`` (size m) over a
+    row-major n x m table of ankle torques (N m); data[0:4] = first and last
+    stance pitch (rad), first and last pitch rate (rad/s) of the uniform grid
+    axes; the table starts at data_offset = 4.
+    """
+    th, om = list(map(float, theta_axis)), list(map(float, omega_axis))
+    n, m = len(th), len(om)
+    dims = [("stance_pitch", n, n * m), ("stance_pitch_rate", m, m)]
+    data = [th[0], th[-1], om[0], om[-1]] + [float(x) for x in torque_table]
+    return dims, 4, data
+
+
+def parse_stand_law(dims, data_offset: int, data, max_torque: float = 1.0):
+    """(theta_axis, omega_axis, table n x m) from a ``stand_law`` message; raises MessageError."""
+    import numpy as np
+    if [d[0] for d in dims] != ["stance_pitch", "stance_pitch_rate"] or data_offset != 4:
+        raise MessageError("stand_law layout must be dims stance_pitch, stance_pitch_rate with data_offset 4")
+    n, m = int(dims[0][1]), int(dims[1][1])
+    if n < 2 or m < 2 or len(data) != 4 + n * m:
+        raise MessageError(f"stand_law has {len(data)} values, expected 4 + {n} x {m}")
+    a = np.asarray(data, dtype=float)
+    if not np.all(np.isfinite(a)) or np.any(np.abs(a[4:]) > max_torque + 1e-9):
+        raise MessageError("stand_law values must be finite, torques within the ankle limit")
+    if not (a[1] > a[0] and a[3] > a[2]):
+        raise MessageError("stand_law axis bounds must increase")
+    return np.linspace(a[0], a[1], n), np.linspace(a[2], a[3], m), a[4:].reshape(n, m)
 
 
 def step_command_values(step_angle: float, ankle_torque: float, step: int) -> tuple:

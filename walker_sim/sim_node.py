@@ -43,6 +43,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -62,10 +63,13 @@ def qos_profile(topic: str, depth: int | None = None) -> QoSProfile:
                       else DurabilityPolicy.VOLATILE)
 
 
-LEVEL = {"walking": DiagnosticStatus.OK, "standing": DiagnosticStatus.WARN,
+LEVEL = {"walking": DiagnosticStatus.OK, "stopping": DiagnosticStatus.OK,
+         "balancing": DiagnosticStatus.OK, "standing": DiagnosticStatus.WARN,
          "waiting": DiagnosticStatus.WARN, "stopped": DiagnosticStatus.WARN,
          "fallen": DiagnosticStatus.ERROR}
-MESSAGE = {"walking": "walking", "standing": "waiting for command (standing)",
+MESSAGE = {"walking": "walking", "stopping": "last step before standing",
+           "balancing": "standing on the 1 ms standing law (send a start command to walk)",
+           "standing": "waiting for command (standing)",
            "waiting": "waiting for command", "stopped": "simulator stopped",
            "fallen": "fallen; call ~/reset"}
 
@@ -120,6 +124,13 @@ class SimNode(Node):
         self.create_subscription(JointState, "step_command", self._on_step_command,
                                  qos_profile("step_command"))
         self.create_service(Trigger, "~/reset", self._on_reset)
+        # the 1 ms standing law, handed over by the controller (latched)
+        # raw: the EventsExecutor's conversion of this nested message type to Python
+        # failed now and then ("Unable to convert call argument"); bytes always arrive
+        self.create_subscription(Float64MultiArray, "stand_law", self._on_stand_law,
+                                 qos_profile("stand_law"), raw=True)
+        self._stand_law = None
+        self._start_requested = False
         # ranges, types and read_only are enforced by rclpy from the descriptors
         self.add_post_set_parameters_callback(self._apply_parameters)
 
@@ -229,7 +240,39 @@ class SimNode(Node):
         return self._base_ns + self.sim.time_ns
 
     # -- callbacks (executor thread) ------------------------------------------------
+    def _on_stand_law(self, data: bytes) -> None:
+        from rclpy.serialization import deserialize_message
+        from walker_dp_controller.policy import PolicyTable
+        from walker_dp_controller.standing import STAND_MODEL, StandingLaw
+        try:
+            msg = deserialize_message(data, Float64MultiArray)
+        except Exception as e:  # noqa: BLE001 - any undecodable payload is refused the same way
+            with self._cond:
+                self._reject(f"stand_law ignored: undecodable ({e})")
+            return
+        dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
+        try:
+            th, om, table = ros_msgs.parse_stand_law(dims, msg.layout.data_offset, msg.data,
+                                                     self.sim.params.max_ankle_torque)
+            law = StandingLaw(PolicyTable(STAND_MODEL, 0.0, ("stance_pitch", "stance_pitch_rate"),
+                                          (th, om), ("ankle_torque",), {"ankle_torque": table},
+                                          value=table * 0.0), self.sim.params)
+        except (ros_msgs.MessageError, ValueError) as e:
+            with self._cond:
+                self._reject(f"stand_law ignored: {e}")
+            return
+        with self._cond:
+            self._stand_law = law
+        self.get_logger().info(f"standing law received: {th.size} x {om.size} table")
+
     def _on_step_command(self, msg: JointState) -> None:
+        if ros_msgs.is_start_command(msg.name, msg.position):
+            with self._cond:
+                if self.sim.mode != "stand" and self._state != "stopping":
+                    return self._reject("start ignored: the walker is not standing")
+                self._start_requested = True   # released at the first tick at rest
+                self._cond.notify_all()
+            return
         stamp_ns = ros_msgs.join_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
         try:
             cmd = ros_msgs.parse_step_command(stamp_ns, msg.name, msg.position, msg.effort)
@@ -260,8 +303,13 @@ class SimNode(Node):
                                 f"the TOP at that stamp (step {sim.step})")
         if self._answered:
             return self._reject(f"step_command ignored: TOP {sim.step} was already answered")
+        if cmd.stand and self._stand_law is None:
+            return self._reject("stand step_command ignored: no stand_law received yet")
         try:
-            sim.set_action(cmd.step_angle, cmd.ankle_torque)
+            if cmd.stand:
+                sim.request_stop(cmd.step_angle, cmd.ankle_torque, self._stand_law)
+            else:
+                sim.set_action(cmd.step_angle, cmd.ankle_torque)
         except ValueError as e:
             return self._reject(f"step_command ignored, last good command kept: {e}")
         self._last_good = (cmd.step_angle, cmd.ankle_torque)
@@ -270,8 +318,9 @@ class SimNode(Node):
         self._latency_us = (self._now() - self._top_wall_ns) // 1000
         if self.sim_time_ns != self._top_ns:
             self._late += 1           # paced: the sim had moved on with the previous action
-        if self._state != "walking":
-            self._set_state("walking")
+        want = "stopping" if cmd.stand else "walking"
+        if self._state != want:
+            self._set_state(want)
         self._cond.notify_all()
 
     def _reject(self, reason: str) -> None:
@@ -350,7 +399,9 @@ class SimNode(Node):
                 "commands_applied": self._applied, "commands_late": self._late,
                 "commands_stale": self._stale, "commands_rejected": self._rejected,
                 "command_timeouts": self._timeouts,
-                "command_latency_us": self._latency_us, "last_rejection": self._last_rejection})
+                "command_latency_us": self._latency_us, "last_rejection": self._last_rejection,
+                "mode": sim.mode, "stance_pitch": f"{sim.theta:.6f}",
+                "stance_pitch_rate": f"{sim.omega:.6f}"})
         m.values = [KeyValue(key=k, value=v) for k, v in pairs]
         self._pub_status.publish(m)
 
@@ -394,6 +445,7 @@ class SimNode(Node):
             self._base_ns = self._last_boundary_ns + TICK_NS
             self._episode += 1
         self._last_good = None
+        self._start_requested = False
         self._next_status_ns = self._base_ns      # status with the first boundary
         self._next_marker_ns = self._base_ns
         self._state = "standing"
@@ -440,12 +492,19 @@ class SimNode(Node):
             self._idle(0.2)               # paused until reset; keep status fresh
             return False
         while True:
+            if sim.mode == "stand" and self._start_requested and sim.at_rest():
+                self._start_requested = False
+                sim.release_stand()
+                self._publish_top()          # the standing state is the next TOP
+                self._set_state("waiting")
             if sim.awaiting_action and not self._answered and not sim.fallen:
                 if not self._await_command(lockstep):
                     return False
             for ev in sim.advance():
                 if ev.kind == "top":
                     self._publish_top()
+                elif ev.kind == "stand":
+                    self._set_state("balancing")
                 elif ev.kind == "fall":
                     self.get_logger().error(
                         f"fall at step {ev.step}, sim time {self.sim_time_ns * 1e-9:.3f} s: "
@@ -618,19 +677,24 @@ def _stamp(t_ns: int) -> Time:
     return Time(sec=sec, nanosec=nsec)
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
+_SHUTDOWN = threading.Event()
+
+
+def _request_shutdown(signum, frame):
+    # only a flag: an exception raised here could land inside the executor's
+    # conversion of a message to Python and surface as a RuntimeError instead
+    _SHUTDOWN.set()
 
 
 def main(args=None) -> int:
     """Run the simulator node until SIGINT/SIGTERM; exit 0 after a clean stop."""
     # rclpy's own signal handlers would shut the context down before the node
-    # could publish its final status, so SIGINT/SIGTERM raise KeyboardInterrupt
-    # here and the executor is spun in short slices to let them through.
+    # could publish its final status, so SIGINT/SIGTERM set a flag here and the
+    # executor is spun in short slices that check it.
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
-    signal.signal(signal.SIGINT, _raise_interrupt)
+    signal.signal(signal.SIGTERM, _request_shutdown)
+    signal.signal(signal.SIGINT, _request_shutdown)
     node = None
     rc = 0
     try:
@@ -640,7 +704,7 @@ def main(args=None) -> int:
         executor = EventsExecutor()
         executor.add_node(node)
         node.start()
-        while rclpy.ok() and not node.failed:
+        while rclpy.ok() and not node.failed and not _SHUTDOWN.is_set():
             executor.spin_once(timeout_sec=0.1)
         if node.failed:
             rc = 1

@@ -133,16 +133,29 @@ class Simulator:
 
         Returns the 'top' event of the new step (the pitch rate is the current one).
         """
+        ev = self.release_stand()
+        self.set_action(step_angle, ankle_torque)
+        return ev
+
+    def release_stand(self) -> Event:
+        """Leave 'stand' at the current state, treated as a TOP that awaits its action.
+
+        The standing law's last torque stays in force until :meth:`set_action`.
+        """
         if self.mode != "stand":
             raise ValueError(f"resume_walking needs mode 'stand', the walker is in {self.mode!r}")
-        self.set_action(step_angle, ankle_torque)
         self.mode = "walk"
         self.low_level = None
         self.phase = 1
         self.step += 1
         self.last_top_time = self.time
         self.last_top_rate = self.omega
+        self.awaiting_action = True
         return Event("top", self.time, self.step, self.omega)
+
+    def at_rest(self, tol: float = 0.02) -> bool:
+        """Standing still: |pitch| < tol rad and |pitch rate| < tol rad/s."""
+        return abs(self.theta) < tol and abs(self.omega) < tol
 
     def _stand_tick(self, events: list) -> list:
         """One 1 ms tick under the low-level law: torque from the state at the tick start."""
