@@ -34,3 +34,27 @@ def test_twenty_intermediate_speeds_are_reached_within_3_percent(lib):
     for s in speeds:
         eq = planar_equilibrium(lib.blend(s))
         assert eq["forward_speed"] == pytest.approx(s, rel=0.03), s
+
+
+def _all_ordered_pairs(n):
+    """A walk through 0..n-1 that takes every ordered pair (i, j), i != j, once (Euler circuit)."""
+    out = {i: [j for j in range(n) if j != i] for i in range(n)}
+    stack, circuit = [0], []
+    while stack:
+        v = stack[-1]
+        if out[v]:
+            stack.append(out[v].pop())
+        else:
+            circuit.append(stack.pop())
+    return circuit[::-1]
+
+
+def test_transitions_between_any_two_speeds_never_fall(lib):
+    from walker_dp_controller.compare import speed_transitions
+    lo, hi = lib.speed_range
+    speeds = list(np.linspace(lo, hi, 22)[1:-1])
+    walk = _all_ordered_pairs(len(speeds))
+    assert len(walk) == len(speeds) * (len(speeds) - 1) + 1
+    rows, fell = speed_transitions(lib, [speeds[i] for i in walk], hold_steps=20)
+    assert not fell and len(rows) == len(walk)
+    assert all(r["steps_to_settle"] is not None for r in rows[1:])

@@ -98,3 +98,39 @@ def format_comparison(result: dict) -> str:
         lines.append(f"| {kind} | {fell} | {settle} | {r['cost']:.1f} | {r['steady_state_error_max']:.4f} | "
                      f"{r['basin_fraction_mean']:.2f} / {r['basin_fraction_min']:.2f} |")
     return "\n".join(lines)
+
+
+def speed_transitions(library, speeds, hold_steps: int = 25, mode: str = "blend", tol: float = 0.03):
+    """Walk through ``speeds`` (m/s) in order, ``hold_steps`` TOPs each, from standing.
+
+    ``mode`` is ``blend`` (PolicyLibrary.blend) or ``nearest`` (PolicyLibrary.select).
+    Returns (rows, fell): per transition the target TOP rate, steps to settle
+    (within ``tol`` and staying there) and the overshoot beyond the target in
+    rad/s (0 if it approached from one side).
+    """
+    from .equilibrium import planar_equilibrium
+    cache = {}
+    for s in set(speeds):
+        law = library.blend(s) if mode == "blend" else library.select(s)[1]
+        eq = law.equilibrium if mode == "nearest" else planar_equilibrium(law)
+        cache[s] = (law, eq["top_pitch_rate"])
+    laws = [cache[s] for s in speeds]
+    x, rows = 0.0, []
+    for (law, target), s in zip(laws, speeds):
+        start = x
+        xs = []
+        for _ in range(hold_steps):
+            phi, tau = law.action(x)
+            r = planar.step_map(x, phi, tau)
+            if r.fell:
+                return rows, True
+            x = float(r.next_pitch_rate)
+            xs.append(x)
+        xs = np.array(xs)
+        within = np.abs(xs - target) <= tol
+        settle = next((j + 1 for j in range(len(xs)) if np.all(within[j:])), None)
+        sign = np.sign(target - start)
+        over = float(max(0.0, np.max(sign * (xs - target)))) if sign != 0 else 0.0
+        rows.append({"speed": float(s), "target_top_rate": float(target), "steps_to_settle": settle,
+                     "overshoot": over})
+    return rows, False
