@@ -482,3 +482,32 @@ def test_walk_stop_stand_walk_across_processes(ros, tmp_path):
             assert settled_within(w.rates(), n_tops, target.equilibrium["top_pitch_rate"])
             assert w.last_status()["fallen"] == "false"
             assert sim.stop() == 0 and ctl.stop() == 0
+
+
+def test_stops_from_every_library_speed_across_processes(ros, tmp_path):
+    """For each of the 15 policies in turn: walk from standing, cmd_vel 0, at rest within 5 s."""
+    env, probe = ros(77)
+    w = Walker(probe)
+
+    def at_rest(s):
+        return (s.get("state") == "balancing" and abs(float(s["stance_pitch"])) < 0.02
+                and abs(float(s["stance_pitch_rate"])) < 0.02)
+
+    with sim_proc(env, tmp_path, "real_time_factor:=0.0", "status_rate:=20.0") as sim:
+        probe.wait_for(lambda: w.tops, 30, "TOP 0", [sim])
+        first = LIB.policies[0]
+        with controller_proc(env, tmp_path, "wait_for_subscribers:=1",
+                             f"initial_speed:={first.equilibrium['forward_speed']!r}") as ctl:
+            procs = [sim, ctl]
+            for k, pol in enumerate(LIB.policies):
+                n = len(w.tops)
+                if k:
+                    w.send_speed(pol.equilibrium["forward_speed"])   # start from standing
+                probe.wait_for(lambda: len(w.tops) >= n + 8, 60, f"8 TOPs at v={pol.v}", procs)
+                w.send_speed(0.0)
+                w.wait_status(lambda s: s.get("state") == "balancing", f"stop from v={pol.v}", procs, 30)
+                stop_t = stamp_ns(w.tops[-1]) * 1e-9
+                st = w.wait_status(at_rest, f"at rest after v={pol.v}", procs, 30)
+                assert float(st["sim_time"]) - stop_t <= 5.0, pol.v
+                assert st["fallen"] == "false"
+            assert sim.stop() == 0 and ctl.stop() == 0
