@@ -170,6 +170,22 @@ def find_executable(name: str) -> str:
                             f"colcon install)")
 
 
+def stop_process(popen, timeout: float = 10.0, on_timeout=None) -> int:
+    """Stop a child as a user would: SIGINT, then SIGTERM, then SIGKILL, waiting
+    ``timeout`` s after each; ``on_timeout(signal)`` is told of each escalation.
+    Returns the exit code (negative: killed by that signal)."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        if popen.poll() is not None:
+            break
+        popen.send_signal(sig)
+        try:
+            popen.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            if on_timeout is not None:
+                on_timeout(sig)
+    return popen.wait()
+
+
 class Child:
     """A child process in its own session (a terminal's Ctrl-C reaches only the demo,
     which stops the children in order), its output in a log file."""
@@ -186,15 +202,8 @@ class Child:
 
     def stop(self, timeout: float = 10.0) -> int:
         """SIGINT, wait; then SIGTERM, wait; then SIGKILL.  Returns the exit code."""
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            if self.popen.poll() is not None:
-                break
-            self.popen.send_signal(sig)
-            try:
-                self.popen.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                print(f"walker_demo: {self.name} did not stop on {sig.name}", file=sys.stderr)
-        rc = self.popen.wait()
+        rc = stop_process(self.popen, timeout, on_timeout=lambda sig: print(
+            f"walker_demo: {self.name} did not stop on {sig.name}", file=sys.stderr))
         self._log.close()
         return rc
 
