@@ -41,6 +41,7 @@ from datetime import datetime
 from pathlib import Path
 
 PAPER_SCHEDULE = (2.5, 1.0, 5.0, 0.75, 10.0, 2.5)
+_PREDICT_WITHIN_S = 4.0      # s: predict a step's end only this close to a switch (no step is longer)
 SETTLE_TOLERANCE = 0.03      # rad/s, TOP pitch rate band around the policy's equilibrium
 
 
@@ -53,6 +54,19 @@ class Step:
     pitch_rate: float                 # rad/s at this TOP
     step_angle: float | None = None   # rad, commanded at this TOP
     ankle_torque: float | None = None
+    torso_angle: float | None = None  # rad at this TOP (walker with a torso)
+    torso_rate: float | None = None   # rad/s at this TOP (walker with a torso)
+    torso_target: float | None = None  # rad, commanded at this TOP (walker with a torso)
+
+    @property
+    def state(self) -> tuple:
+        """The Poincare state the policies look up."""
+        return (self.pitch_rate,) if self.torso_angle is None else (self.pitch_rate, self.torso_angle)
+
+    @property
+    def actions(self) -> tuple:
+        base = (self.step_angle, self.ankle_torque)
+        return base if self.torso_angle is None else base + (self.torso_target,)
 
 
 @dataclass
@@ -81,9 +95,8 @@ def find_switches(segments: list, steps: list) -> None:
             st = steps[k]
             if st.step_angle is None:
                 continue
-            phi, tau = seg.policy.action(st.pitch_rate)
-            if math.isclose(phi, st.step_angle, abs_tol=1e-9) and \
-                    math.isclose(tau, st.ankle_torque, abs_tol=1e-9):
+            want = seg.policy.action(*st.state)
+            if all(math.isclose(a, b, abs_tol=1e-9) for a, b in zip(want, st.actions)):
                 seg.switch_top = k
                 break
 
@@ -220,7 +233,7 @@ class DemoError(Exception):
 class Run:
     """The demo's own node: publishes cmd_vel, watches top, step_command and status."""
 
-    def __init__(self, segments, hold: float, leg_length: float, context):
+    def __init__(self, segments, hold: float, leg_length: float, context, model: str = "planar"):
         from diagnostic_msgs.msg import DiagnosticStatus
         from geometry_msgs.msg import Twist
         from rclpy.experimental import EventsExecutor
@@ -229,11 +242,13 @@ class Run:
         from std_msgs.msg import String
 
         from walker_sim import ros_msgs as wire
-        from walker_sim.models.planar import PlanarParams, step_map
         from walker_sim.sim_node import qos_profile
 
-        self._wire, self._step_map, self._Twist = wire, step_map, Twist
-        self._params = PlanarParams(leg_length=leg_length)
+        from .ros_msgs import SIM_MODEL_OF
+
+        self._wire, self._Twist = wire, Twist
+        self.sim_model = SIM_MODEL_OF[model]
+        self._step_time = _step_time_predictor(self.sim_model, leg_length)
         self.segments = segments
         self.hold = hold
         self.node = Node("walker_demo", context=context)
@@ -271,7 +286,8 @@ class Run:
         if top.step == 0 and self.steps:
             raise DemoError("the simulator was reset during the run")
         self._by_stamp[top.stamp_ns] = len(self.steps)
-        self.steps.append(Step(top.stamp_ns, top.pitch_rate))
+        self.steps.append(Step(top.stamp_ns, top.pitch_rate, torso_angle=top.torso_angle,
+                               torso_rate=top.torso_rate))
         self.last_progress = time.monotonic()
         index = len(self.steps) - 1
         if index == 0:
@@ -289,25 +305,27 @@ class Run:
         w = self._wire
         try:
             cmd = w.parse_step_command(w.join_ns(msg.header.stamp.sec, msg.header.stamp.nanosec),
-                                       msg.name, msg.position, msg.effort)
+                                       msg.name, msg.position, msg.effort, model=self.sim_model)
         except w.MessageError:
             return
         if cmd.stamp_ns in self._by_stamp:
-            self._command(cmd.stamp_ns, cmd.step_angle, cmd.ankle_torque)
+            self._command(cmd.stamp_ns, cmd.step_angle, cmd.ankle_torque, cmd.torso_pitch)
         else:
-            self._pending_cmds[cmd.stamp_ns] = (cmd.step_angle, cmd.ankle_torque)
+            self._pending_cmds[cmd.stamp_ns] = (cmd.step_angle, cmd.ankle_torque, cmd.torso_pitch)
 
-    def _command(self, stamp_ns, step_angle, torque):
+    def _command(self, stamp_ns, step_angle, torque, torso_target=0.0):
         index = self._by_stamp[stamp_ns]
         st = self.steps[index]
         st.step_angle, st.ankle_torque = step_angle, torque
+        if st.torso_angle is not None:
+            st.torso_target = torso_target
         # send the next segment's speed one step ahead if this step ends past its start:
         # the controller then answers the next TOP with the new policy
         if self.origin_s is not None and self.next_segment < len(self.segments) \
-                and index == len(self.steps) - 1:
-            r = self._step_map(st.pitch_rate, step_angle, torque, self._params)
-            if not r.fell[()] and stamp_ns * 1e-9 + float(r.step_time) >= \
-                    self._start_of(self.next_segment):
+                and index == len(self.steps) - 1 \
+                and self._start_of(self.next_segment) - stamp_ns * 1e-9 < _PREDICT_WITHIN_S:
+            t_step = self._step_time(st)
+            if t_step is not None and stamp_ns * 1e-9 + t_step >= self._start_of(self.next_segment):
                 self._send_segment(self.next_segment, index + 1)
 
     def _on_status(self, msg):
@@ -352,6 +370,29 @@ class Run:
             self.steps[-1].stamp_ns * 1e-9 >= self.origin_s + self.end_s
 
 
+def _step_time_predictor(sim_model: str, leg_length: float):
+    """``f(step) -> step time (s) or None if it falls``: the model's step map for a commanded Step."""
+    if sim_model == "torso":
+        # one scalar step of the 1 ms simulator (the vectorised step map costs ~0.1 s a call)
+        from walker_sim.models.torso import TorsoParams
+        from walker_sim.torso_simulator import TorsoSimulator
+        tp = TorsoParams(leg_length=leg_length)
+
+        def torso_time(st):
+            sim = TorsoSimulator(tp, st.pitch_rate, st.torso_angle, st.torso_rate or 0.0)
+            sim.set_action(st.step_angle, st.ankle_torque, st.torso_target)
+            ev = sim.run_to_top(tp.max_step_time)
+            return ev.time if ev is not None and ev.kind == "top" else None
+        return torso_time
+    from walker_sim.models.planar import PlanarParams, step_map
+    pp = PlanarParams(leg_length=leg_length)
+
+    def planar_time(st):
+        r = step_map(st.pitch_rate, st.step_angle, st.ankle_torque, pp)
+        return None if r.fell[()] else float(r.step_time)
+    return planar_time
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="walker_demo",
@@ -360,12 +401,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fast", action="store_true",
                    help="lockstep: the sim runs as fast as the controller answers (capped by "
                         "--max-factor) instead of in real time (default: real time, about 30 s)")
-    p.add_argument("--model", default="planar", choices=["planar"], help="walker model (planar)")
+    p.add_argument("--model", default="planar", choices=["planar", "torso", "torso-vertical"],
+                   help="policy set: planar, torso (torso used) or torso-vertical (torso held "
+                        "vertical); the torso sets run walker_sim model:=torso (default planar)")
     p.add_argument("--schedule", default=",".join(f"{v:g}" for v in PAPER_SCHEDULE),
                    help="comma-separated design velocities v (m/s) of the policies to switch "
                         "through (default: the paper's 2.5,1,5,0.75,10,2.5)")
-    p.add_argument("--hold", type=float, default=5.0,
-                   help="s of sim time each speed is held, > 0 (default 5)")
+    p.add_argument("--hold", type=float, default=None,
+                   help="s of sim time each speed is held, > 0 (default 5 for planar as in Fig. 6, "
+                        "8 for the torso sets as in Fig. 9)")
     p.add_argument("--name", help="run name (default demo_<model>_YYYYmmdd-HHMMSS)")
     p.add_argument("--bags-dir", default="bags", help="folder of the bag (default bags)")
     p.add_argument("--figure", help="PNG to draw from the bag (default <bag>/fig6.png)")
@@ -423,12 +467,14 @@ def walk(args, segments, leg_length: float, env: dict, bag_dir: Path, log_dir: P
     from rclpy.context import Context
     context = Context()
     rclpy.init(context=context, domain_id=args.domain_id)
-    run = Run(segments, args.hold, leg_length, context)
+    run = Run(segments, args.hold, leg_length, context, args.model)
     record = not args.no_record
     children: dict = {}
     error = None
     wall0 = time.monotonic()
     try:
+        from .ros_msgs import SIM_MODEL_OF
+        ros_sim = ["--ros-args", "-p", f"model:={SIM_MODEL_OF[args.model]}"]
         ros = ["--ros-args", "-p", f"model:={args.model}"]
         watchers = 2 if record else 1    # the recorder and this node
         if record:
@@ -442,7 +488,7 @@ def walk(args, segments, leg_length: float, env: dict, bag_dir: Path, log_dir: P
         pace = ["-p", "real_time_factor:=0.0", "-p", f"lockstep_max_factor:={args.max_factor!r}"] \
             if args.fast else ["-p", "real_time_factor:=1.0"]
         children["walker_sim"] = Child(
-            "walker_sim", [find_executable("walker_sim"), *ros, *pace,
+            "walker_sim", [find_executable("walker_sim"), *ros_sim, *pace,
                            "-p", f"wait_for_subscribers:={1 if record else 0}"], env, log_dir)
         children["walker_dp_controller"] = Child(
             "walker_dp_controller", [find_executable("walker_dp_controller"), *ros,
@@ -493,6 +539,8 @@ def main(argv=None) -> int:
         parser.error(f"--schedule must be comma-separated numbers, got {args.schedule!r}")
     if not schedule or not all(math.isfinite(v) for v in schedule):
         parser.error("--schedule needs at least one finite velocity")
+    if args.hold is None:
+        args.hold = 5.0 if args.model == "planar" else 8.0
     if not (math.isfinite(args.hold) and args.hold > 0):
         parser.error(f"--hold must be > 0 s, got {args.hold}")
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:

@@ -35,9 +35,11 @@ from walker_sim.sim_node import qos_profile, subscribed_to_all
 from .control_laws import CONTROLLER_TYPES, SPEED_MODES, LawFactory
 from .paths import default_policy_dir
 from .policy import PolicyFileError, PolicyLibrary
-from .ros_msgs import active_policy_json, choose_policy
+from .ros_msgs import SIM_MODEL_OF, active_policy_json, choose_policy
 
-MODELS = ("planar",)
+#: policy sets the controller can run: model name -> the simulator model it drives
+MODELS = SIM_MODEL_OF
+PLANAR_ONLY = "stopping and standing, controller_type gain_scheduled/lqr and speed_mode blend"
 
 
 class ConfigError(Exception):
@@ -52,7 +54,9 @@ class DpControllerNode(Node):
         super().__init__(node_name, **kwargs)
         self.declare_parameter("model", "planar", ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="walker model the policies are for", additional_constraints="one of: planar"))
+            description="policy set: planar, torso (torso angle used) or torso-vertical (torso "
+                        "held vertical); the last two drive walker_sim model:=torso",
+            additional_constraints="one of: " + ", ".join(MODELS)))
         self.declare_parameter("policy_dir", "", ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, read_only=True,
             description="directory with index.json and the policy files; "
@@ -94,19 +98,29 @@ class DpControllerNode(Node):
         if library.model != self.model:
             raise ConfigError(f"the policies are for model {library.model!r}, not {self.model!r}")
         self.library = library
+        self._state_names = tuple(library.policies[0].state_names)
+        planar = self.model == "planar"
+        kind = self.get_parameter("controller_type").value
+        mode = self.get_parameter("speed_mode").value
+        if not planar and (kind, mode) != ("dp", "nearest"):
+            raise ConfigError(f"model {self.model!r} runs controller_type dp with speed_mode nearest; "
+                              f"{PLANAR_ONLY} are for the planar walker only")
         try:
-            self._laws = LawFactory(library, self.get_parameter("controller_type").value,
-                                    self.get_parameter("speed_mode").value)
+            self._laws = LawFactory(library, kind, mode)
         except ValueError as e:
             raise ConfigError(str(e)) from None
 
-        from .standing import load_standing_law
-        stand_dir = self.get_parameter("stand_policy_dir").value or None
-        self._stand = load_standing_law(stand_dir)   # PolicyFileError: refused at start
+        self._stand = None               # the standing law: planar only
+        if planar:
+            from .standing import load_standing_law
+            stand_dir = self.get_parameter("stand_policy_dir").value or None
+            self._stand = load_standing_law(stand_dir)   # PolicyFileError: refused at start
         self._mode = "walk"              # 'walk', 'stopping' (stop at the next TOP), 'standing'
         self._pub_cmd = self.create_publisher(JointState, "step_command", qos_profile("step_command"))
-        self._pub_stand = self.create_publisher(Float64MultiArray, "stand_law", qos_profile("stand_law"))
-        self._publish_stand_law()
+        if self._stand is not None:
+            self._pub_stand = self.create_publisher(Float64MultiArray, "stand_law",
+                                                    qos_profile("stand_law"))
+            self._publish_stand_law()
         self._pub_active = self.create_publisher(String, "active_policy", qos_profile("active_policy"))
         # depth 1: a late joiner takes the newest of top's latched history
         self.create_subscription(JointState, "top", self._on_top, qos_profile("top", depth=1))
@@ -157,6 +171,11 @@ class DpControllerNode(Node):
             return
         if top.stamp_ns == self._last_top_ns:
             return                          # the same TOP again: it has its one answer
+        try:
+            state = top.state(self._state_names)
+        except wire.MessageError as e:
+            self.get_logger().warning(f"top ignored: {e}", throttle_duration_sec=1.0)
+            return
         self._last_top_ns = top.stamp_ns
         stand = None
         if self._mode == "stopping":
@@ -173,9 +192,10 @@ class DpControllerNode(Node):
             # walking, or stopping but no single step reaches the standing basin: walk slowest
             law = self._laws.law_for(0, self.library.speed_range[0]) if self._mode == "stopping" \
                 else self._policy
-            acts = law.lookup([top.pitch_rate])
-            names, pos, eff = wire.step_command_values(float(acts["step_angle"]),
-                                                       float(acts["ankle_torque"]), top.step)
+            acts = law.lookup(state)
+            names, pos, eff = wire.step_command_values(
+                float(acts["step_angle"]), float(acts["ankle_torque"]), top.step,
+                torso_target=float(acts["torso_target"]) if "torso_target" in acts else 0.0)
         m = self._cmd
         m.header.stamp = msg.header.stamp
         m.name, m.position, m.effort = list(names), pos, eff
@@ -184,7 +204,11 @@ class DpControllerNode(Node):
 
     def _on_cmd_vel(self, msg: Twist) -> None:
         speed = msg.linear.x
-        if speed == 0.0:                     # REP 103 twist of zero: stop and stand
+        if speed == 0.0 and self._stand is None:
+            self.get_logger().warning(
+                f"cmd_vel 0: stopping and standing is for the planar walker only; "
+                f"walking at the slowest {self.model} policy", throttle_duration_sec=1.0)
+        elif speed == 0.0:                   # REP 103 twist of zero: stop and stand
             if self._mode == "walk":
                 self._mode = "stopping"
                 self.get_logger().info("cmd_vel 0: stopping at the next TOP, then standing")

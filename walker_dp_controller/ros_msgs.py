@@ -12,6 +12,10 @@ import math
 from dataclasses import dataclass
 
 
+#: policy set (controller ``model``) -> the ``walker_sim`` model it drives
+SIM_MODEL_OF = {"planar": "planar", "torso": "torso", "torso-vertical": "torso"}
+
+
 @dataclass(frozen=True)
 class SpeedChoice:
     """What a commanded speed (m/s) selects from a policy library."""
@@ -53,7 +57,8 @@ def active_policy_json(policy, index: int, commanded_speed: float) -> str:
     with), ``forward_speed`` (m/s, its equilibrium forward speed),
     ``top_pitch_rate`` (rad/s, its equilibrium TOP pitch rate: the desired
     TOP pitch rate), ``step_angle`` (rad) and ``ankle_torque`` (N m) at
-    equilibrium, ``commanded_speed`` (m/s, as received; null before any
+    equilibrium (the torso models add ``torso_angle``, rad, the equilibrium
+    torso target), ``commanded_speed`` (m/s, as received; null before any
     cmd_vel), ``index`` and ``model``.
     """
     eq = policy.equilibrium
@@ -67,4 +72,6 @@ def active_policy_json(policy, index: int, commanded_speed: float) -> str:
         "index": int(index),
         "model": policy.model,
     }
+    if "torso_angle" in eq:
+        body["torso_angle"] = float(eq["torso_angle"])   # rad, equilibrium torso target
     return json.dumps(body, sort_keys=True)

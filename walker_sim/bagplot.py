@@ -18,6 +18,9 @@ step angle        ``step_command``  ``position`` of ``hip_pitch`` (else
                                     ``step_angle``; else the first joint), rad
 ankle torque      ``step_command``  ``effort`` of ``stance_pitch`` (else
                                     ``ankle_torque``, ``ankle``), N m
+torso target      ``step_command``  ``position`` of ``torso_pitch``, rad (walker with a
+                                    torso: a third panel)
+TOP torso angle   ``top``           ``position`` of ``torso_pitch``, rad
 time              ``top``,          ``header.stamp`` (sim time); a new
                   ``step_command``  ``active_policy`` starts at the stamp of the
                                     first ``step_command`` received after it (the
@@ -45,6 +48,7 @@ DESIRED_KEYS = ("desired_top_pitch_rate",)
 POLICY_KEY = "top_pitch_rate"          # in the active_policy JSON
 STEP_ANGLE_JOINTS = ("hip_pitch", "step_angle")
 ANKLE_TORQUE_JOINTS = ("stance_pitch", "ankle_torque", "ankle")
+TORSO_JOINTS = ("torso_pitch",)
 
 
 def _topic(namespace: str, name: str) -> str:
@@ -140,6 +144,10 @@ def plot_bag(bag_dir, out_png, namespace: str = "") -> dict:
     cmds = [(log, _stamp(msg), _joint(msg, STEP_ANGLE_JOINTS, ("position",), 0),
              _joint(msg, ANKLE_TORQUE_JOINTS, ("effort", "position"), 1),
              _joint(msg, DESIRED_JOINTS, ("velocity", "position"), None)) for log, msg in rows[step_t]]
+    # the walker with a torso: torso angle at each TOP and the commanded torso target
+    top_torso = [_joint(msg, TORSO_JOINTS, ("position",), None) for _log, msg in rows[top_t]]
+    cmd_torso = [_joint(msg, TORSO_JOINTS, ("position",), None) for _log, msg in rows[step_t]]
+    has_torso = any(v is not None for v in top_torso)
     # sim time of a receive time, from the stamped messages (the others carry no stamp)
     stamped = sorted([(r[0], r[1]) for r in tops] + [(r[0], r[1]) for r in cmds])
     if stamped and all(s == 0.0 for _l, s in stamped):
@@ -167,7 +175,10 @@ def plot_bag(bag_dir, out_png, namespace: str = "") -> dict:
     if not desired:
         warnings.append("no desired TOP pitch rate found (see walker_sim.bagplot for the fields read)")
 
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    if has_torso:
+        fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    else:
+        fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     times = [t[1] for t in tops] + [c[1] for c in cmds]
     if desired:
         d = sorted(desired)
@@ -177,7 +188,7 @@ def plot_bag(bag_dir, out_png, namespace: str = "") -> dict:
         a1.plot([t[1] for t in tops], [t[2] for t in tops], "r-", marker=".", label="actual")
     a1.set_ylabel("TOP pitch rate (rad/s)")
     a1.grid(alpha=0.3)
-    title = f"Fig. 6 from bag {Path(reader.bag_dir).name}" + (f" ({namespace})" if namespace else "")
+    title = f"TOP pitch rate and commands from bag {Path(reader.bag_dir).name}" + (f" ({namespace})" if namespace else "")
     if not report.ok:
         lost = report.lost_messages
         title += ("\nbag damaged" if report.complete
@@ -188,14 +199,25 @@ def plot_bag(bag_dir, out_png, namespace: str = "") -> dict:
         t_cmd = [c[1] for c in cmds]
         a2.step(t_cmd, [c[2] for c in cmds], "r--", where="post", label="step angle (rad)")
         a2.step(t_cmd, [c[3] for c in cmds], "b-", where="post", label="ankle torque (N m)")
-    a2.set_xlabel("sim time (s)")
     a2.set_ylabel("command")
     a2.grid(alpha=0.3)
+    axes = (a1, a2)
+    if has_torso:
+        axes = (a1, a2, a3)
+        tt = [(t[1], v) for t, v in zip(tops, top_torso) if v is not None]
+        a3.plot([x[0] for x in tt], [x[1] for x in tt], "g-", marker=".", label="torso angle at TOP (rad)")
+        ct = [(c[1], v) for c, v in zip(cmds, cmd_torso) if v is not None]
+        if ct:
+            a3.step([x[0] for x in ct], [x[1] for x in ct], "k--", where="post",
+                    label="torso target (rad)")
+        a3.set_ylabel("torso (rad)")
+        a3.grid(alpha=0.3)
+    axes[-1].set_xlabel("sim time (s)")
     for dmg in report.damage:   # shade what the damaged chunks covered
         if dmg.start_ns is not None and dmg.end_ns is not None:
-            for a in (a1, a2):
+            for a in axes:
                 a.axvspan(to_sim(dmg.start_ns), to_sim(dmg.end_ns), color="0.85", zorder=0)
-    for a in (a1, a2):
+    for a in axes:
         if a.get_legend_handles_labels()[0]:
             a.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
@@ -219,6 +241,8 @@ def plot_bag(bag_dir, out_png, namespace: str = "") -> dict:
             "top_time_s": [t[1] for t in tops], "top_pitch_rate": [t[2] for t in tops],
             "command_time_s": [c[1] for c in cmds], "step_angle": [c[2] for c in cmds],
             "ankle_torque": [c[3] for c in cmds],
+            "top_torso_angle": [v for v in top_torso if v is not None] if has_torso else [],
+            "torso_target": [v for v in cmd_torso if v is not None] if has_torso else [],
             "desired_time_s": [d[0] for d in sorted(desired)],
             "desired_top_pitch_rate": [d[1] for d in sorted(desired)],
         },

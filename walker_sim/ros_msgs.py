@@ -22,9 +22,21 @@ from dataclasses import dataclass
 #: hip_pitch: swing leg relative to stance, rad / rad/s / 0;
 #: hip_x: forward hip position m / m/s / 0;  hip_z: hip height m / m/s / 0.
 HIP_STATE_JOINTS = ("stance_pitch", "hip_pitch", "hip_x", "hip_z")
+#: The walker with a torso adds torso_pitch: torso angle from vertical rad
+#: (+ leaning forward) / rad/s / the torso servo's hip torque on the torso N m.
+TORSO_HIP_STATE_JOINTS = HIP_STATE_JOINTS + ("torso_pitch",)
 #: ``top`` entries: stance_pitch (position 0, velocity = TOP pitch rate rad/s),
-#: step_index (position = step index since start or reset).
+#: step_index (position = step index since start or reset); the walker with a
+#: torso adds torso_pitch (position = torso angle at TOP rad, velocity = its rate rad/s).
 TOP_JOINTS = ("stance_pitch", "step_index")
+TORSO_TOP_JOINTS = TOP_JOINTS + ("torso_pitch",)
+#: The step_command entries each model takes beyond hip_pitch and the ankle torque.
+MODEL_COMMAND_EXTRAS = {"planar": (), "torso": ("torso_pitch",)}
+
+
+def hip_state_joints(model: str) -> tuple:
+    """The ``hip_state`` entry names of a simulated model."""
+    return TORSO_HIP_STATE_JOINTS if model == "torso" else HIP_STATE_JOINTS
 #: ``step_command`` entries written by the controller (all carried in
 #: ``position`` except the torque, which is ``stance_pitch`` effort).
 STEP_COMMAND_JOINTS = ("hip_pitch", "stance_pitch", "hip_roll", "torso_pitch", "step_index")
@@ -128,15 +140,32 @@ class JointStateCdr:
 
 
 def hip_state_values(hip, ankle_torque: float) -> tuple:
-    """(position, velocity, effort) of ``hip_state`` from a simulator HipState."""
-    return ((hip.stance_pitch, hip.hip_pitch, hip.hip_x, hip.hip_z),
-            (hip.stance_pitch_rate, hip.hip_pitch_rate, hip.hip_vx, hip.hip_vz),
-            (ankle_torque, 0.0, 0.0, 0.0))
+    """(position, velocity, effort) of ``hip_state`` from a simulator HipState.
+
+    A TorsoHipState (it has ``torso_pitch``) adds the torso entry, in the
+    order of :data:`TORSO_HIP_STATE_JOINTS`.
+    """
+    pos = [hip.stance_pitch, hip.hip_pitch, hip.hip_x, hip.hip_z]
+    vel = [hip.stance_pitch_rate, hip.hip_pitch_rate, hip.hip_vx, hip.hip_vz]
+    eff = [ankle_torque, 0.0, 0.0, 0.0]
+    if hasattr(hip, "torso_pitch"):
+        pos.append(hip.torso_pitch)
+        vel.append(hip.torso_pitch_rate)
+        eff.append(hip.hip_torque)
+    return tuple(pos), tuple(vel), tuple(eff)
 
 
-def top_values(step: int, pitch_rate: float) -> tuple:
-    """(names, position, velocity) of a ``top`` message."""
-    return TOP_JOINTS, [0.0, float(step)], [float(pitch_rate), 0.0]
+def top_values(step: int, pitch_rate: float, torso=None) -> tuple:
+    """(names, position, velocity) of a ``top`` message.
+
+    ``torso``: (angle rad, rate rad/s) of the torso at this TOP, for the
+    walker with a torso; None for the planar walker.
+    """
+    if torso is None:
+        return TOP_JOINTS, [0.0, float(step)], [float(pitch_rate), 0.0]
+    angle, rate = torso
+    return (TORSO_TOP_JOINTS, [0.0, float(step), float(angle)],
+            [float(pitch_rate), 0.0, float(rate)])
 
 
 class MessageError(ValueError):
@@ -150,6 +179,20 @@ class TopEvent:
     stamp_ns: int
     step: int
     pitch_rate: float          # rad/s
+    torso_angle: float | None = None   # rad at TOP (walker with a torso), else None
+    torso_rate: float | None = None    # rad/s at TOP (walker with a torso), else None
+
+    def state(self, state_names) -> list:
+        """The Poincare state a policy with ``state_names`` looks up; MessageError if absent."""
+        values = {"pitch_rate": self.pitch_rate, "torso_angle": self.torso_angle}
+        out = []
+        for n in state_names:
+            v = values.get(n)
+            if v is None:
+                raise MessageError(f"the policies need the TOP's {n}, which this top message "
+                                   f"does not carry (is the simulator running another model?)")
+            out.append(v)
+        return out
 
 
 @dataclass(frozen=True)
@@ -197,16 +240,21 @@ def parse_top(stamp_ns: int, names, position, velocity) -> TopEvent:
         raise MessageError("no stance_pitch velocity (the TOP pitch rate)")
     if "step_index" not in pos:
         raise MessageError("no step_index position")
+    torso_angle = torso_rate = None
+    if "torso_pitch" in pos:
+        torso_angle = _finite(pos["torso_pitch"], "TOP torso angle")
+        torso_rate = _finite(vel.get("torso_pitch", 0.0), "TOP torso rate")
     return TopEvent(int(stamp_ns), _index(pos["step_index"], "step_index"),
-                    _finite(vel["stance_pitch"], "TOP pitch rate"))
+                    _finite(vel["stance_pitch"], "TOP pitch rate"), torso_angle, torso_rate)
 
 
-def parse_step_command(stamp_ns: int, names, position, effort, planar: bool = True) -> StepCommand:
+def parse_step_command(stamp_ns: int, names, position, effort, model: str = "planar") -> StepCommand:
     """A StepCommand from a ``step_command`` message's fields; raises MessageError.
 
     Only the form is checked here (entries present and finite); the ranges
-    are the simulator's to check.  For the planar model ``hip_roll`` and
-    ``torso_pitch`` must be absent or 0.
+    are the simulator's to check.  Entries the ``model`` does not take
+    (:data:`MODEL_COMMAND_EXTRAS`: ``hip_roll`` and ``torso_pitch`` for the
+    planar walker, ``hip_roll`` for the walker with a torso) must be absent or 0.
     """
     pos = _table(names, position, "position")
     eff = _table(names, effort, "effort")
@@ -217,8 +265,10 @@ def parse_step_command(stamp_ns: int, names, position, effort, planar: bool = Tr
     step_index = _index(pos["step_index"], "step_index") if "step_index" in pos else None
     roll = _finite(pos.get("hip_roll", 0.0), "hip_roll")
     torso = _finite(pos.get("torso_pitch", 0.0), "torso_pitch")
-    if planar and (abs(roll) > 1e-9 or abs(torso) > 1e-9):
-        raise MessageError(f"the planar model takes no hip_roll/torso_pitch (got {roll}, {torso})")
+    extras = MODEL_COMMAND_EXTRAS.get(model, ())
+    for name, value in (("hip_roll", roll), ("torso_pitch", torso)):
+        if name not in extras and abs(value) > 1e-9:
+            raise MessageError(f"the {model} model takes no {name} (got {value})")
     stand = _finite(pos.get("stand", 0.0), "stand") > 0.5
     return StepCommand(int(stamp_ns), _finite(pos["hip_pitch"], "step angle"),
                        _finite(eff["stance_pitch"], "ankle torque"), step_index, roll, torso, stand)
@@ -265,32 +315,39 @@ def parse_stand_law(dims, data_offset: int, data, max_torque: float = 1.0):
     return np.linspace(a[0], a[1], n), np.linspace(a[2], a[3], m), a[4:].reshape(n, m)
 
 
-def step_command_values(step_angle: float, ankle_torque: float, step: int) -> tuple:
-    """(names, position, effort) of a planar ``step_command``."""
+def step_command_values(step_angle: float, ankle_torque: float, step: int,
+                        torso_target: float = 0.0, step_roll: float = 0.0) -> tuple:
+    """(names, position, effort) of a ``step_command`` (torso target and roll 0 if unused)."""
     return (STEP_COMMAND_JOINTS,
-            [float(step_angle), 0.0, 0.0, 0.0, float(step)],
+            [float(step_angle), 0.0, float(step_roll), float(torso_target), float(step)],
             [0.0, float(ankle_torque), 0.0, 0.0, 0.0])
 
 
-def stick_figure(hip, leg_length: float, ground_half_length: float = 5.0) -> dict:
+def stick_figure(hip, leg_length: float, ground_half_length: float = 5.0,
+                 torso_length: float = 0.0) -> dict:
     """Points (x, z) of the walker's stick figure for display.
 
     ``stance`` and ``swing`` legs as [foot, hip] pairs (the swing leg is the
     mirror swing of the model: its foot at the mirror image of the stance
     foot), the ``hip``, and a ``ground`` line with ``ticks`` every metre so
-    that forward motion shows against a fixed world.
+    that forward motion shows against a fixed world.  A hip state with a
+    torso adds ``torso``, [hip, torso mass] (``torso_length`` m above the hip).
     """
     hx, hz = hip.hip_x, hip.hip_z
     swing_foot = (hip.foot_x + 2.0 * leg_length * math.sin(hip.stance_pitch), 0.0)
     lo = math.floor(hx - ground_half_length)
     hi = math.ceil(hx + ground_half_length)
-    return {
+    fig = {
         "stance": [(hip.foot_x, 0.0), (hx, hz)],
         "swing": [swing_foot, (hx, hz)],
         "hip": (hx, hz),
         "ground": [(float(lo), 0.0), (float(hi), 0.0)],
         "ticks": [p for x in range(lo, hi + 1) for p in ((float(x), 0.0), (float(x), -0.05))],
     }
+    if hasattr(hip, "torso_pitch"):
+        fig["torso"] = [(hx, hz), (hx + torso_length * math.sin(hip.torso_pitch),
+                                   hz + torso_length * math.cos(hip.torso_pitch))]
+    return fig
 
 
 def status_values(state: str, step: int, sim_time_ns: int, fallen: bool, fall_reason: str,

@@ -49,9 +49,12 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from . import ros_msgs
 from .models.planar import PlanarParams
+from .models.torso import TorsoParams
 from .simulator import TICK_NS, Simulator
+from .torso_simulator import TorsoSimulator
 
-MODELS = ("planar",)
+#: model name -> (parameters, simulator class)
+MODELS = {"planar": (PlanarParams, Simulator), "torso": (TorsoParams, TorsoSimulator)}
 
 
 def qos_profile(topic: str, depth: int | None = None) -> QoSProfile:
@@ -96,12 +99,20 @@ class SimNode(Node):
     def __init__(self, simulator: Simulator | None = None, *, node_name: str = "walker_sim",
                  wall_clock=time.monotonic_ns, **kwargs):
         super().__init__(node_name, **kwargs)
-        p = simulator.params if simulator is not None else PlanarParams()
-        self._declare(p)
-        g = self.get_parameter
-        self.model = g("model").value
+        self.declare_parameter("model", "planar", ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="walker model to simulate: planar (compass gait) or torso (with a torso)",
+            additional_constraints="one of: " + ", ".join(MODELS)))
+        self.model = self.get_parameter("model").value
         if self.model not in MODELS:
             raise ConfigError(f"model {self.model!r} is not supported; available: {', '.join(MODELS)}")
+        params_cls, sim_cls = MODELS[self.model]
+        if simulator is not None and not isinstance(simulator, sim_cls):
+            raise ConfigError(f"model {self.model!r} needs a {sim_cls.__name__}, "
+                              f"got a {type(simulator).__name__}")
+        p = simulator.params if simulator is not None else params_cls()
+        self._declare(p)
+        g = self.get_parameter
         self._rtf = g("real_time_factor").value
         self._lockstep_max = g("lockstep_max_factor").value
         self._initial_rate = g("initial_pitch_rate").value
@@ -110,7 +121,8 @@ class SimNode(Node):
         marker_rate = g("marker_rate").value
         self._marker_period_ns = int(round(1e9 / marker_rate)) if marker_rate > 0 else 0
         self._wait_for = g("wait_for_subscribers").value
-        self.sim = simulator if simulator is not None else Simulator(p, self._initial_rate)
+        self.sim = simulator if simulator is not None else sim_cls(p, self._initial_rate)
+        self._torso = self.model == "torso"
         self._now = wall_clock
 
         self._pub_hip = self.create_publisher(JointState, "hip_state", qos_profile("hip_state"))
@@ -124,17 +136,18 @@ class SimNode(Node):
         self.create_subscription(JointState, "step_command", self._on_step_command,
                                  qos_profile("step_command"))
         self.create_service(Trigger, "~/reset", self._on_reset)
-        # the 1 ms standing law, handed over by the controller (latched)
-        # raw: the EventsExecutor's conversion of this nested message type to Python
-        # failed now and then ("Unable to convert call argument"); bytes always arrive
-        self.create_subscription(Float64MultiArray, "stand_law", self._on_stand_law,
-                                 qos_profile("stand_law"), raw=True)
+        if self.model == "planar":
+            # the 1 ms standing law, handed over by the controller (latched)
+            # raw: the EventsExecutor's conversion of this nested message type to Python
+            # failed now and then ("Unable to convert call argument"); bytes always arrive
+            self.create_subscription(Float64MultiArray, "stand_law", self._on_stand_law,
+                                     qos_profile("stand_law"), raw=True)
         self._stand_law = None
         self._start_requested = False
         # ranges, types and read_only are enforced by rclpy from the descriptors
         self.add_post_set_parameters_callback(self._apply_parameters)
 
-        self._hip_cdr = ros_msgs.JointStateCdr(ros_msgs.HIP_STATE_JOINTS)
+        self._hip_cdr = ros_msgs.JointStateCdr(ros_msgs.hip_state_joints(self.model))
         self._top_msg = JointState()
         self._status_msg = DiagnosticStatus(name=self.get_fully_qualified_name(),
                                             hardware_id=f"dp_walker/{self.model}")
@@ -149,7 +162,7 @@ class SimNode(Node):
         self._last_boundary_ns = 0       # node sim time of the last published boundary
         self._anchor = None              # (wall ns, node sim ns) of the paced schedule
         self._state = ""
-        self._last_good = None           # (step_angle, ankle_torque) last applied command
+        self._last_good = None           # set_action arguments of the last applied command
         self._answered = False           # the latest TOP has its command
         self._top_ns = 0                 # node sim time of the latest TOP
         self._top_wall_ns = 0
@@ -163,10 +176,7 @@ class SimNode(Node):
         self._next_marker_ns = 0
 
     # -- parameters -------------------------------------------------------------
-    def _declare(self, p: PlanarParams) -> None:
-        self.declare_parameter("model", "planar", ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="walker model to simulate", additional_constraints="one of: planar"))
+    def _declare(self, p) -> None:
         for name, (default, desc) in {
             "real_time_factor": _double(
                 "sim seconds per wall second; 1.0 = paced to the wall clock, "
@@ -275,7 +285,8 @@ class SimNode(Node):
             return
         stamp_ns = ros_msgs.join_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
         try:
-            cmd = ros_msgs.parse_step_command(stamp_ns, msg.name, msg.position, msg.effort)
+            cmd = ros_msgs.parse_step_command(stamp_ns, msg.name, msg.position, msg.effort,
+                                              model=self.model)
         except ros_msgs.MessageError as e:
             with self._cond:
                 self._reject(f"malformed step_command ignored: {e}")
@@ -303,16 +314,20 @@ class SimNode(Node):
                                 f"the TOP at that stamp (step {sim.step})")
         if self._answered:
             return self._reject(f"step_command ignored: TOP {sim.step} was already answered")
+        if cmd.stand and self._torso:
+            return self._reject("stand step_command ignored: stopping and standing is only "
+                                "available for the planar walker")
         if cmd.stand and self._stand_law is None:
             return self._reject("stand step_command ignored: no stand_law received yet")
+        action = (cmd.step_angle, cmd.ankle_torque) + ((cmd.torso_pitch,) if self._torso else ())
         try:
             if cmd.stand:
                 sim.request_stop(cmd.step_angle, cmd.ankle_torque, self._stand_law)
             else:
-                sim.set_action(cmd.step_angle, cmd.ankle_torque)
+                sim.set_action(*action)
         except ValueError as e:
             return self._reject(f"step_command ignored, last good command kept: {e}")
-        self._last_good = (cmd.step_angle, cmd.ankle_torque)
+        self._last_good = action
         self._answered = True
         self._applied += 1
         self._latency_us = (self._now() - self._top_wall_ns) // 1000
@@ -369,7 +384,8 @@ class SimNode(Node):
         self._top_wall_ns = self._now()
         self._answered = False
         self._waiting_warned = False
-        names, pos, vel = ros_msgs.top_values(self.sim.step, self.sim.last_top_rate)
+        names, pos, vel = ros_msgs.top_values(self.sim.step, self.sim.last_top_rate,
+                                              self.sim.last_top_torso if self._torso else None)
         m = self._top_msg
         m.header.stamp = _stamp(t)
         m.name, m.position, m.velocity = list(names), pos, vel
@@ -401,7 +417,9 @@ class SimNode(Node):
                 "command_timeouts": self._timeouts,
                 "command_latency_us": self._latency_us, "last_rejection": self._last_rejection,
                 "mode": sim.mode, "stance_pitch": f"{sim.theta:.6f}",
-                "stance_pitch_rate": f"{sim.omega:.6f}"})
+                "stance_pitch_rate": f"{sim.omega:.6f}",
+                **({"torso_target": f"{sim.torso_target:.6f}", "torso_pitch": f"{sim.psi:.6f}"}
+                   if self._torso else {})})
         m.values = [KeyValue(key=k, value=v) for k, v in pairs]
         self._pub_status.publish(m)
 
@@ -414,18 +432,24 @@ class SimNode(Node):
             mk.color.r, mk.color.g, mk.color.b = rgb
             mk.color.a = 1.0
             return mk
-        return MarkerArray(markers=[
+        markers = [
             marker(0, "stance_leg", Marker.LINE_STRIP, (0.85, 0.1, 0.1), 0.03),
             marker(1, "swing_leg", Marker.LINE_STRIP, (0.1, 0.3, 0.85), 0.03),
             marker(2, "hip", Marker.SPHERE, (0.2, 0.2, 0.2), 0.12),
             marker(3, "ground", Marker.LINE_STRIP, (0.4, 0.4, 0.4), 0.01),
             marker(4, "ground_ticks", Marker.LINE_LIST, (0.4, 0.4, 0.4), 0.01),
-        ])
+        ]
+        if self._torso:
+            markers.append(marker(5, "torso", Marker.LINE_STRIP, (0.1, 0.6, 0.2), 0.04))
+        return MarkerArray(markers=markers)
 
     def _publish_markers(self, hip, t: int) -> None:
-        fig = ros_msgs.stick_figure(hip, self.sim.params.leg_length)
+        fig = ros_msgs.stick_figure(hip, self.sim.params.leg_length,
+                                    torso_length=getattr(self.sim.params, "torso_length", 0.0))
         stamp = _stamp(t)
-        stance, swing, hip_mk, ground, ticks = self._markers.markers
+        stance, swing, hip_mk, ground, ticks = self._markers.markers[:5]
+        if self._torso:
+            self._markers.markers[5].points = [Point(x=x, z=z) for x, z in fig["torso"]]
         for mk in self._markers.markers:
             mk.header.stamp = stamp
         stance.points = [Point(x=x, z=z) for x, z in fig["stance"]]

@@ -1,0 +1,150 @@
+"""The walker with a torso on the real nodes: walker_sim and walker_dp_controller, model:=torso.
+
+Separate processes over DDS, lockstep, watched from a probe node in this
+process (ROS_DOMAIN_IDs 78-79 belong to this file).  The torso policies look
+up (TOP pitch rate, TOP torso angle), so the test also checks that ``top``
+carries the torso angle, that ``hip_state`` carries the torso entry every
+millisecond, and that each ``step_command`` carries the policy's torso target.
+"""
+from __future__ import annotations
+
+import json
+import math
+
+from sensor_msgs.msg import JointState
+
+from ros_procs import Proc, exe, joint, ros_env, stamp_ns
+from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_proc  # noqa: F401
+from walker_dp_controller.paths import default_policy_dir
+from walker_dp_controller.policy import PolicyLibrary
+from walker_sim import ros_msgs as wire
+from walker_sim.sim_node import qos_profile
+
+TORSO = PolicyLibrary.load(default_policy_dir("torso"))
+VERTICAL = PolicyLibrary.load(default_policy_dir("torso-vertical"))
+
+
+def torso_switch_top(w: Walker, policy, after: int) -> int | None:
+    """Index of the first TOP (from ``after``) answered with ``policy``'s three actions."""
+    by_stamp = {stamp_ns(c): c for c in w.cmds}
+    for i in range(after, len(w.tops)):
+        c = by_stamp.get(stamp_ns(w.tops[i]))
+        if c is None:
+            continue
+        top = w.tops[i]
+        want = policy.action(joint(top, "stance_pitch", "velocity"), joint(top, "torso_pitch"))
+        got = (joint(c, "hip_pitch"), joint(c, "stance_pitch", "effort"), joint(c, "torso_pitch"))
+        if all(math.isclose(a, b, abs_tol=1e-12) for a, b in zip(want, got)):
+            return i
+    return None
+
+
+def test_torso_walker_reaches_commanded_speeds_across_processes(ros, tmp_path):
+    """From standing to v = 2.5, then v = 10 (the torso leans 0.43 rad): settled within 10 steps."""
+    env, probe = ros(78)
+    w = Walker(probe)
+    hips = probe.collect(JointState, "hip_state", qos_profile("hip_state"))
+    first, fast = TORSO.by_v(2.5), TORSO.by_v(10.0)
+    with sim_proc(env, tmp_path, "model:=torso", "real_time_factor:=0.0") as sim:
+        probe.wait_for(lambda: w.tops, 30, "TOP 0", [sim])
+        with controller_proc(env, tmp_path, "model:=torso", "wait_for_subscribers:=1",
+                             f"initial_speed:={first.equilibrium['forward_speed']!r}") as ctl:
+            procs = [sim, ctl]
+            probe.wait_for(lambda: w.cmd_vel.get_subscription_count() > 0, 30, "controller", procs)
+            probe.wait_for(lambda: len(w.tops) >= 14, 60, "14 TOPs from standing", procs)
+            assert w.rates()[0] == 0.0
+            assert settled_within(w.rates(), 0, first.equilibrium["top_pitch_rate"])
+            seen = len(w.tops)
+            w.send_speed(fast.equilibrium["forward_speed"])
+            probe.wait_for(lambda: torso_switch_top(w, fast, seen) is not None, 30,
+                           "the switch to v=10", procs)
+            s = torso_switch_top(w, fast, seen)
+            probe.wait_for(lambda: len(w.tops) >= s + 14, 60, "14 TOPs after the switch", procs)
+            target = fast.equilibrium["top_pitch_rate"]
+            assert settled_within(w.rates(), s, target), \
+                f"TOP rates {w.rates()[s:s + 14]} vs {target:.3f}"
+            msg = json.loads(w.active[-1].data)
+            assert msg["model"] == "torso" and msg["v"] == 10.0
+            assert math.isclose(msg["torso_angle"], fast.equilibrium["torso_angle"])
+            st = w.last_status()
+            assert st["state"] == "walking" and st["commands_rejected"] == "0"
+            assert st["model"] == "torso" and "torso_target" in st
+            assert sim.stop() == 0 and ctl.stop() == 0
+    # every command answers its TOP with the table's actions at (pitch rate, torso angle)
+    cmd_of = {stamp_ns(c): c for c in w.cmds}
+    answered = [(i, top, cmd_of[stamp_ns(top)]) for i, top in enumerate(w.tops)
+                if stamp_ns(top) in cmd_of]
+    assert len(answered) >= len(w.tops) - 1
+    for i, top, c in answered:
+        assert list(top.name) == list(wire.TORSO_TOP_JOINTS)
+        assert int(joint(c, "step_index")) == int(joint(top, "step_index")) == i
+        pol = first if i < s else fast
+        want = pol.action(joint(top, "stance_pitch", "velocity"), joint(top, "torso_pitch"))
+        assert math.isclose(joint(c, "torso_pitch"), want[2], abs_tol=1e-12)
+    # the settled torso angle at TOP leans forward as the policy says (servo error < 0.01 rad)
+    final = w.tops[-1]
+    assert abs(joint(final, "torso_pitch") - fast.equilibrium["torso_angle"]) < 0.01
+    # hip_state: the torso entry every 1 ms (the probe may lag the lockstep sim, so
+    # only what it got so far is checked); the servo leans the torso to the v = 2.5 target
+    assert len(hips) > 1000 and list(hips[-1].name) == list(wire.TORSO_HIP_STATE_JOINTS)
+    assert all(len(m.position) == len(m.velocity) == len(m.effort) == 5 for m in hips)
+    stamps = [stamp_ns(m) for m in hips]
+    assert all(b - a == 1_000_000 for a, b in zip(stamps, stamps[1:]))
+    lean = [joint(m, "torso_pitch") for m in hips]
+    assert max(lean) > first.equilibrium["torso_angle"] - 0.01
+    assert any(abs(joint(m, "torso_pitch", "effort")) > 0.01 for m in hips)   # the servo's torque
+
+
+def test_torso_held_vertical_commands_a_vertical_torso(ros, tmp_path):
+    """model:=torso-vertical drives the same sim with every torso target 0; torso models are dp only."""
+    env, probe = ros(79)
+    w = Walker(probe)
+    pol = VERTICAL.by_v(5.0)
+    with sim_proc(env, tmp_path, "model:=torso", "real_time_factor:=0.0") as sim:
+        probe.wait_for(lambda: w.tops, 30, "TOP 0", [sim])
+        with controller_proc(env, tmp_path, "model:=torso-vertical", "wait_for_subscribers:=1",
+                             f"initial_speed:={pol.equilibrium['forward_speed']!r}") as ctl:
+            procs = [sim, ctl]
+            probe.wait_for(lambda: len(w.tops) >= 14, 60, "14 TOPs from standing", procs)
+            assert settled_within(w.rates(), 0, pol.equilibrium["top_pitch_rate"])
+            assert sim.stop() == 0 and ctl.stop() == 0
+    assert w.cmds and all(joint(c, "torso_pitch") == 0.0 for c in w.cmds)
+    assert all(abs(joint(t, "torso_pitch")) < 0.01 for t in w.tops)
+    # a planar-only option with a torso model: refused at start with the reason
+    with Proc([exe("walker_dp_controller"), "--ros-args", "-p", "model:=torso", "-p",
+               "controller_type:=lqr"], ros_env(79, tmp_path), tmp_path / "lqr.log") as bad:
+        assert bad.wait_exit(30) == 1
+    assert "cannot start" in bad.output() and "planar walker only" in bad.output()
+
+
+def test_demo_with_the_torso_walker(tmp_path):
+    """walker_demo --model torso --fast: recorder, controller and sim; every segment settles; the
+    bag (read back with rosbags) holds the torso angle at each TOP and the torso targets."""
+    import subprocess
+
+    from rosbags.highlevel import AnyReader
+    env = ros_env(80, tmp_path / "ros_log")
+    argv = [exe("walker_demo"), "--model", "torso", "--fast", "--schedule", "2.5,10,1", "--hold", "6",
+            "--domain-id", "80", "--name", "torso", "--bags-dir", str(tmp_path / "bags"),
+            "--summary", str(tmp_path / "summary.json"), "--log-dir", str(tmp_path / "logs")]
+    proc = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for seg in summary["segments"]:
+        assert seg["complete"] and seg["settled"] and seg["steps_to_settle"] <= 10, seg
+        assert abs(seg["final_top_rate"] - seg["desired_top_rate"]) <= 0.03, seg
+    assert summary["bag_complete"] is True
+    bag = tmp_path / "bags" / "torso"
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic in ("/top", "/step_command")]
+        tops, targets = [], []
+        for c, _t, raw in reader.messages(connections=conns):
+            m = reader.deserialize(raw, c.msgtype)
+            if c.topic == "/top":
+                tops.append(dict(zip(m.name, m.position))["torso_pitch"])
+            else:
+                targets.append(dict(zip(m.name, m.position))["torso_pitch"])
+    assert len(tops) == summary["tops"] and len(targets) >= len(tops) - 1
+    v10 = TORSO.by_v(10.0).equilibrium["torso_angle"]
+    assert max(targets) >= v10 - 0.01 and max(tops) >= v10 - 0.02     # leaning forward at v = 10
+    assert (tmp_path / "bags" / "torso" / "fig6.png").stat().st_size > 10_000
