@@ -127,6 +127,7 @@ class DpControllerNode(Node):
         self.create_subscription(Twist, "cmd_vel", self._on_cmd_vel, qos_profile("cmd_vel"))
 
         self._cmd = JointState()
+        self._warned: dict = {}          # warning kind -> wall time it was last logged
         self._last_top_ns = None
         self._held_top = None            # the latest TOP while waiting for subscribers
         self.answered = 0
@@ -238,11 +239,11 @@ class DpControllerNode(Node):
         try:
             choice = choose_policy(self.library, speed)
         except ValueError as e:
-            self.get_logger().warning(f"cmd_vel ignored: {e}; keeping the policy v={self._policy.v:g}",
-                                      throttle_duration_sec=1.0)
+            self._warn("not_finite", f"cmd_vel ignored: {e}; keeping the policy v={self._policy.v:g}")
             return
         if choice.warning:
-            self.get_logger().warning(choice.warning, throttle_duration_sec=1.0)
+            # throttled per kind of clamp, so that one kind does not hide another
+            self._warn(choice.warning_kind, choice.warning)
         if (choice.index, choice.commanded_speed) == (self._index, self._commanded):
             return
         if choice.index != self._index:
@@ -254,6 +255,13 @@ class DpControllerNode(Node):
         self._policy = self._laws.law_for(choice.index, choice.used_speed)
         if self._open:
             self._publish_active()
+
+    def _warn(self, kind: str, text: str, period_s: float = 1.0) -> None:
+        """A warning, at most once per ``period_s`` (wall) for each ``kind``."""
+        now = time.monotonic()
+        if now - self._warned.get(kind, -math.inf) >= period_s:
+            self._warned[kind] = now
+            self.get_logger().warning(text)
 
     def _publish_active(self) -> None:
         self._pub_active.publish(String(data=active_policy_json(self._policy, self._index,

@@ -25,6 +25,7 @@ class SpeedChoice:
     commanded_speed: float     # m/s, as received
     used_speed: float          # m/s, after clamping to the library's range
     warning: str = ""          # why the command was clamped, if it was
+    warning_kind: str = ""     # 'backwards', 'slower' or 'faster' (for per-kind throttling)
 
 
 def choose_policy(library, speed: float) -> SpeedChoice:
@@ -38,16 +39,17 @@ def choose_policy(library, speed: float) -> SpeedChoice:
     if not math.isfinite(speed):
         raise ValueError(f"commanded speed {speed!r} m/s is not finite")
     lo, hi = library.speed_range
-    used, warning = speed, ""
+    used, warning, kind = speed, "", ""
     if speed < lo:
         used = lo
+        kind = "backwards" if speed < 0 else "slower"
         what = "walking backwards is not possible" if speed < 0 else "slower than the slowest policy"
         warning = f"commanded speed {speed:g} m/s: {what}; using {lo:.3f} m/s"
     elif speed > hi:
-        used = hi
+        used, kind = hi, "faster"
         warning = f"commanded speed {speed:g} m/s is above the fastest policy; using {hi:.3f} m/s"
     index, policy = library.select(used)
-    return SpeedChoice(index, policy, speed, used, warning)
+    return SpeedChoice(index, policy, speed, used, warning, kind)
 
 
 def active_policy_json(policy, index: int, commanded_speed: float) -> str:
