@@ -11,7 +11,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_LOG_DIR ?= $(CURDIR)/log/ros
 export MPLBACKEND := Agg
 
-.PHONY: venv test demo bench policies figures robustness clean
+.PHONY: venv test demo bench soak policies figures robustness clean
 
 venv: $(STAMP)
 
@@ -32,10 +32,17 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py
 
+# 30 minutes of recorded lockstep walking with random speed commands (not part of bench)
+soak: $(STAMP)
+	$(PY) benchmarks/bench_soak.py --minutes 30
+
 policies: $(STAMP)
 	$(VENV)/bin/walker_dp solve --model planar --out policies/planar
 	$(VENV)/bin/walker_dp solve-stand --out policies/planar_stand
 	$(PY) -m walker_dp_controller.torso_cli solve-both --out policies
+
+robustness: $(STAMP)
+	nice -n 10 $(VENV)/bin/walker_dp robustness --model planar --out docs/robustness.md
 
 figures: $(STAMP)
 	$(VENV)/bin/walker_dp plot --model planar --out docs/figures

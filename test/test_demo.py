@@ -70,7 +70,7 @@ def test_demo_bag_holds_every_sim_message(demo):
     values = {kv.key: kv.value for kv in last_status.values}
     assert values["state"] == "stopped"               # the sim's final status is in the bag
     published = {k[len("count:"):]: int(v) for k, v in values.items() if k.startswith("count:")}
-    assert set(published) == {"/hip_state", "/clock", "/top", "/status", "/markers"}
+    assert set(published) == {"/hip_state", "/clock", "/top", "/status", "/markers", "/perturbations"}
     assert {t: counts.get(t, 0) for t in published} == published
     assert published["/hip_state"] >= 30_000           # 30 s of sim time at 1 kHz
     assert counts["/step_command"] == published["/top"]  # one answer per TOP

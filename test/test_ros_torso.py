@@ -45,13 +45,18 @@ def test_torso_walker_reaches_commanded_speeds_across_processes(ros, tmp_path):
     w = Walker(probe)
     hips = probe.collect(JointState, "hip_state", qos_profile("hip_state"))
     first, fast = TORSO.by_v(2.5), TORSO.by_v(10.0)
-    with sim_proc(env, tmp_path, "model:=torso", "real_time_factor:=0.0") as sim:
+    # a long command timeout: lockstep then waits for every answer, however loaded the machine
+    with sim_proc(env, tmp_path, "model:=torso", "real_time_factor:=0.0",
+                  "lockstep_max_factor:=5.0", "command_timeout:=10.0") as sim:
         probe.wait_for(lambda: w.tops, 30, "TOP 0", [sim])
         with controller_proc(env, tmp_path, "model:=torso", "wait_for_subscribers:=1",
                              f"initial_speed:={first.equilibrium['forward_speed']!r}") as ctl:
             procs = [sim, ctl]
             probe.wait_for(lambda: w.cmd_vel.get_subscription_count() > 0, 30, "controller", procs)
             probe.wait_for(lambda: len(w.tops) >= 14, 60, "14 TOPs from standing", procs)
+            # the 1 kHz hip_state reaches the probe later than top: wait until it is past TOP 8
+            probe.wait_for(lambda: hips and stamp_ns(hips[-1]) > stamp_ns(w.tops[8]), 60,
+                           "hip_state past TOP 8", procs)
             assert w.rates()[0] == 0.0
             assert settled_within(w.rates(), 0, first.equilibrium["top_pitch_rate"])
             seen = len(w.tops)

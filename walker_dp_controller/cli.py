@@ -8,6 +8,7 @@ Subcommands (units: rad, rad/s, N m, s, m/s):
 * ``simulate``    the offline closed loop over a velocity schedule, with the settle table
 * ``plot``        the paper's figures (Figs. 3-6) as PNG
 * ``plot-bag``    a Fig. 6-style figure from a recorded bag
+* ``robustness``  pushes, terrain, model mismatch, TOP noise and basins of every policy
 """
 from __future__ import annotations
 
@@ -253,6 +254,11 @@ def cmd_compare(args):
     return 0
 
 
+def cmd_robustness(args):
+    from .robustness import cmd_robustness as run
+    return run(args)
+
+
 def cmd_plot_bag(args):
     try:
         from walker_sim.bagplot import plot_bag
@@ -340,6 +346,19 @@ def build_parser() -> argparse.ArgumentParser:
     model_arg(cp)
     policies_arg(cp)
     cp.set_defaults(func=cmd_compare)
+
+    rb = sub.add_parser("robustness", help="basin, pushes, terrain, model mismatch and TOP noise of each "
+                                           "policy (DP vs gain-scheduled vs LQR); writes docs/robustness.md")
+    model_arg(rb)
+    policies_arg(rb)
+    rb.add_argument("--out", default="docs/robustness.md",
+                    help="markdown report; figures go to figures/ beside it (default docs/robustness.md)")
+    rb.add_argument("--controllers", default="dp,gain_scheduled,lqr",
+                    help="comma-separated controller types (default dp,gain_scheduled,lqr)")
+    rb.add_argument("--quick", action="store_true", help="coarse scans, 3 seeds, no simulator check (seconds)")
+    rb.add_argument("--no-sim-check", action="store_true", help="skip re-running thresholds on the 1 ms simulator")
+    rb.add_argument("--quiet", action="store_true", help="no progress lines")
+    rb.set_defaults(func=cmd_robustness)
 
     pb = sub.add_parser("plot-bag", help="Fig. 6-style figure from a recorded bag")
     pb.add_argument("bag", help="bag directory (or .mcap file)")

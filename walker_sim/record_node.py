@@ -54,6 +54,8 @@ DEFAULT_TOPICS = {
     "active_policy": "std_msgs/msg/String",             # transient local
     "markers": "visualization_msgs/msg/MarkerArray",    # ~30 Hz
     "stand_law": "std_msgs/msg/Float64MultiArray",      # once, transient local (the standing law)
+    "perturbations": "std_msgs/msg/String",             # JSON, transient local: seeds, pushes applied
+    "push": "geometry_msgs/msg/Vector3Stamped",         # pushes requested (N s)
     "/clock": "rosgraph_msgs/msg/Clock",                # 1 kHz of sim time
 }
 # the topics whose publishers keep their last messages for late subscribers (the project's

@@ -50,11 +50,13 @@ TOPIC_QOS = {
     "/clock": (20000, False),
     "top": (100, True),
     "status": (100, True),
-    "markers": (100, False),
-    "step_command": (10, False),
+    "markers": (1000, False),
+    "step_command": (100, False),
     "cmd_vel": (10, False),
     "active_policy": (1, True),
     "stand_law": (1, True),
+    "perturbations": (100, True),
+    "push": (10, False),
 }
 
 _ENCAPSULATION_CDR_LE = b"\x00\x01\x00\x00"

@@ -24,6 +24,8 @@ See ``docs/ros_interface.md`` for the topics, parameters and services.
 """
 from __future__ import annotations
 
+import json
+import math
 import signal
 import sys
 import threading
@@ -32,7 +34,7 @@ import time
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point
+from geometry_msgs.msg import Point, Vector3Stamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -43,10 +45,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
+from . import perturbations as pert
 from . import ros_msgs
 from .models.planar import PlanarParams
 from .models.torso import TorsoParams
@@ -79,6 +82,7 @@ MESSAGE = {"walking": "walking", "stopping": "last step before standing",
 # The loop thread and the executor share the GIL: a short switch interval lets a
 # step_command callback run within ~0.2 ms instead of up to the default 5 ms.
 SWITCH_INTERVAL_S = 0.0002
+PUSH_LIMIT = 10.0              # N s: larger pushes are refused as malformed
 _RT_MARGIN_NS = 200_000        # wall time kept to finish a tick after waiting for a command
 _MAX_LAG_NS = 100_000_000      # paced loop behind by more than this: re-anchor, warn
 
@@ -113,6 +117,9 @@ class SimNode(Node):
         p = simulator.params if simulator is not None else params_cls()
         self._declare(p)
         g = self.get_parameter
+        self.perturbations = self._read_perturbations()
+        if simulator is None and self.model == "planar":
+            p = self.perturbations.sim_params(p)      # model mismatch: the simulated walker
         self._rtf = g("real_time_factor").value
         self._lockstep_max = g("lockstep_max_factor").value
         self._initial_rate = g("initial_pitch_rate").value
@@ -121,7 +128,14 @@ class SimNode(Node):
         marker_rate = g("marker_rate").value
         self._marker_period_ns = int(round(1e9 / marker_rate)) if marker_rate > 0 else 0
         self._wait_for = g("wait_for_subscribers").value
-        self.sim = simulator if simulator is not None else sim_cls(p, self._initial_rate)
+        if simulator is not None:
+            self.sim = simulator
+        elif self.model == "planar":
+            terrain = self.perturbations.terrain
+            self.sim = sim_cls(p, self._initial_rate, terrain=None if terrain.is_flat else terrain)
+        else:
+            self.sim = sim_cls(p, self._initial_rate)
+        self._push_phase = g("push_phase").value
         self._torso = self.model == "torso"
         self._now = wall_clock
 
@@ -130,12 +144,15 @@ class SimNode(Node):
         self._pub_top = self.create_publisher(JointState, "top", qos_profile("top"))
         self._pub_status = self.create_publisher(DiagnosticStatus, "status", qos_profile("status"))
         self._pub_markers = self.create_publisher(MarkerArray, "markers", qos_profile("markers"))
+        self._pub_pert = self.create_publisher(String, "perturbations", qos_profile("perturbations"))
         self._pubs = (self._pub_hip, self._pub_clock, self._pub_top, self._pub_status,
-                      self._pub_markers)
+                      self._pub_markers, self._pub_pert)
         self.counts = {pub.topic_name: 0 for pub in self._pubs}
         self.create_subscription(JointState, "step_command", self._on_step_command,
                                  qos_profile("step_command"))
         self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_subscription(Vector3Stamped, "push", self._on_push, qos_profile("push"))
+        self._pushes = 0                 # pushes applied
         if self.model == "planar":
             # the 1 ms standing law, handed over by the controller (latched)
             # raw: the EventsExecutor's conversion of this nested message type to Python
@@ -202,6 +219,50 @@ class SimNode(Node):
             description="publish nothing until this many other nodes each subscribe to every "
                         "topic the sim publishes (1: a recorder), so that they get every message",
             integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
+        # perturbations (planar walker): all read-only, recorded on `perturbations`
+        self.declare_parameter("seed", 0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, read_only=True,
+            description="seed of the random terrain and of the TOP noise (independent streams)",
+            integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]))
+        for name, (default, desc) in {
+            "terrain_amplitude": _double(
+                "m: seeded random terrain, each step's foothold height change uniform in "
+                "[-a, a]; 0 = flat ground (the paper)", 0.0, 0.0, 0.2, read_only=True),
+            "top_noise": _double("rad/s: std of the seeded Gaussian noise added to the TOP pitch "
+                                 "rate published on top (what the controller sees)",
+                                 0.0, 0.0, 1.0, read_only=True),
+            "mass_scale": _double("simulated mass / nominal (the controller keeps its tables)",
+                                  1.0, 0.1, 10.0, read_only=True),
+            "leg_length_scale": _double("simulated leg length / nominal", 1.0, 0.5, 2.0,
+                                        read_only=True),
+            "torque_limit_scale": _double("simulated ankle-torque limit / nominal; commanded "
+                                          "torques saturate at it", 1.0, 0.0, 10.0, read_only=True),
+            "push_phase": _double("pushes stamped 0: -1 = at once; f in [0, 1) = when the stance "
+                                  "angle reaches f of its touchdown angle in the coming step",
+                                  -1.0, -1.0, 0.999, read_only=True),
+        }.items():
+            self.declare_parameter(name, default, desc)
+
+    def _read_perturbations(self) -> pert.Perturbations:
+        """The run's perturbations from the parameters; ConfigError if they cannot be used."""
+        g = self.get_parameter
+        values = {n: g(n).value for n in ("terrain_amplitude", "top_noise", "mass_scale",
+                                          "leg_length_scale", "torque_limit_scale")}
+        nominal = {"terrain_amplitude": 0.0, "top_noise": 0.0, "mass_scale": 1.0,
+                   "leg_length_scale": 1.0, "torque_limit_scale": 1.0}
+        if self.model != "planar":
+            changed = [n for n, v in values.items() if v != nominal[n]]
+            if changed or g("push_phase").value != -1.0:
+                raise ConfigError(f"perturbations ({', '.join(changed) or 'push_phase'}) are "
+                                  f"implemented for the planar walker only")
+            return pert.Perturbations(int(g("seed").value))
+        try:
+            mismatch = pert.ModelMismatch(values["mass_scale"], values["leg_length_scale"],
+                                          max(values["torque_limit_scale"], 1e-9))
+            return pert.Perturbations.from_seed(int(g("seed").value), values["terrain_amplitude"],
+                                                values["top_noise"], mismatch)
+        except ValueError as e:
+            raise ConfigError(f"perturbation parameters: {e}") from None
 
     def _apply_parameters(self, params) -> None:
         with self._cond:
@@ -320,6 +381,9 @@ class SimNode(Node):
         if cmd.stand and self._stand_law is None:
             return self._reject("stand step_command ignored: no stand_law received yet")
         action = (cmd.step_angle, cmd.ankle_torque) + ((cmd.torso_pitch,) if self._torso else ())
+        if not self._torso and not self.perturbations.mismatch.is_nominal:
+            # the simulated ankle saturates at its (scaled) limit instead of refusing
+            action = pert.saturate_action(cmd.step_angle, cmd.ankle_torque, sim.params)
         try:
             if cmd.stand:
                 sim.request_stop(cmd.step_angle, cmd.ankle_torque, self._stand_law)
@@ -337,6 +401,39 @@ class SimNode(Node):
         if self._state != want:
             self._set_state(want)
         self._cond.notify_all()
+
+    def _on_push(self, msg: Vector3Stamped) -> None:
+        """A horizontal impulse on the hip: x N s (+ forward); stamp = sim time to apply, 0 = soon."""
+        v = msg.vector
+        stamp_ns = ros_msgs.join_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        with self._cond:
+            if self._torso:
+                return self._reject("push ignored: pushes are implemented for the planar walker only")
+            if not all(math.isfinite(c) for c in (v.x, v.y, v.z)) or v.y != 0.0 or v.z != 0.0:
+                return self._reject(f"push ignored: vector must be finite with y = z = 0 "
+                                    f"(x = impulse N s), got ({v.x}, {v.y}, {v.z})")
+            if abs(v.x) > PUSH_LIMIT:
+                return self._reject(f"push ignored: |impulse| {v.x} N s is above {PUSH_LIMIT} N s")
+            if self.sim.fallen:
+                return self._reject("push ignored: the walker has fallen; call ~/reset")
+            try:
+                if stamp_ns:
+                    at = (stamp_ns - self._base_ns) * 1e-9
+                    self.sim.schedule_push(v.x, at_time=max(at, self.sim.time))
+                elif self._push_phase >= 0.0:
+                    self.sim.schedule_push(v.x, at_phase=self._push_phase)
+                else:
+                    self.sim.schedule_push(v.x, at_time=self.sim.time)
+            except ValueError as e:
+                return self._reject(f"push ignored: {e}")
+            self._cond.notify_all()
+
+    def _publish_perturbations(self, event: dict | None = None) -> None:
+        """The run's perturbation settings (at each TOP 0) or one applied push, as JSON."""
+        body = {"kind": "config", "model": self.model, "episode": self._episode,
+                **self.perturbations.to_dict()} if event is None else {"kind": "push", **event}
+        self._pub_pert.publish(String(data=json.dumps(body, sort_keys=True)))
+        self._count(self._pub_pert)
 
     def _reject(self, reason: str) -> None:
         self._rejected += 1
@@ -384,7 +481,10 @@ class SimNode(Node):
         self._top_wall_ns = self._now()
         self._answered = False
         self._waiting_warned = False
-        names, pos, vel = ros_msgs.top_values(self.sim.step, self.sim.last_top_rate,
+        rate = self.sim.last_top_rate
+        if self.perturbations.noise.sigma > 0.0:
+            rate = self.perturbations.observe(self.sim.step, rate, self.sim.params.max_pitch_rate)
+        names, pos, vel = ros_msgs.top_values(self.sim.step, rate,
                                               self.sim.last_top_torso if self._torso else None)
         m = self._top_msg
         m.header.stamp = _stamp(t)
@@ -416,6 +516,7 @@ class SimNode(Node):
                 "commands_stale": self._stale, "commands_rejected": self._rejected,
                 "command_timeouts": self._timeouts,
                 "command_latency_us": self._latency_us, "last_rejection": self._last_rejection,
+                "pushes_applied": self._pushes,
                 "mode": sim.mode, "stance_pitch": f"{sim.theta:.6f}",
                 "stance_pitch_rate": f"{sim.omega:.6f}",
                 **({"torso_target": f"{sim.torso_target:.6f}", "torso_pitch": f"{sim.psi:.6f}"}
@@ -465,6 +566,7 @@ class SimNode(Node):
         """Sim at TOP 0 (standing or initial_pitch_rate); publish its state (lock held)."""
         if reset:
             self.sim.reset(self._initial_rate)
+            self._pushes = 0
             # keep node sim time monotonic: the new episode starts 1 ms after the last boundary
             self._base_ns = self._last_boundary_ns + TICK_NS
             self._episode += 1
@@ -473,6 +575,7 @@ class SimNode(Node):
         self._next_status_ns = self._base_ns      # status with the first boundary
         self._next_marker_ns = self._base_ns
         self._state = "standing"
+        self._publish_perturbations()
         self._publish_top()
         self._publish_boundary()
 
@@ -534,6 +637,14 @@ class SimNode(Node):
                         f"fall at step {ev.step}, sim time {self.sim_time_ns * 1e-9:.3f} s: "
                         f"{ev.reason}; stepping stops until ~/reset")
                     self._set_state("fallen")
+            applied = getattr(sim, "pushes_applied", ())
+            while self._pushes < len(applied):
+                t, impulse, d_rate = applied[self._pushes]
+                self._pushes += 1
+                self._publish_perturbations({"time_ns": self._base_ns + int(round(t * 1e9)),
+                                             "impulse": impulse, "pitch_rate_change": d_rate,
+                                             "step": sim.step, "index": self._pushes})
+                self._status_dirty = True
             if sim.at_boundary:
                 return True
 

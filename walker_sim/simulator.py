@@ -17,12 +17,27 @@ Usage (what the simulator node does)::
 ``advance`` stops exactly at a TOP so that the action answering that TOP can
 be applied from the TOP instant (lockstep); in real time the caller simply
 keeps advancing and the previous action stays in force until a new one is set.
+
+Perturbations (planar walker only; see :mod:`walker_sim.perturbations` and
+``docs/planar_model.md``, "Terrain and pushes"), all inert when unused:
+
+* ``Simulator(params, rate, terrain=Terrain.random(0.02, seed=1))``: the
+  swing foot lands on the next foothold's height; ``foot_z`` is the stance
+  foot's height; a foothold out of the swing foot's reach is a fall
+  (``tripped`` or ``missed_foothold``);
+* :meth:`Simulator.apply_push` (now) and :meth:`Simulator.schedule_push`
+  (at a sim time or a phase of the step, applied at that exact instant
+  inside a tick): a horizontal impulse on the hip;
+* model mismatch: construct with ``ModelMismatch.apply(params)`` and
+  saturate commands with :func:`walker_sim.perturbations.saturate_action`;
+  TOP noise is the caller's (it perturbs what the controller sees).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
+from . import perturbations as pert
 from .models import planar
 from .models.planar import PlanarParams
 
@@ -54,13 +69,20 @@ class HipState:
     hip_vx: float              # m/s
     hip_vz: float              # m/s
     foot_x: float              # m, stance foot position
+    foot_z: float = 0.0        # m, stance foot height above foothold 0 (terrain; 0 on flat ground)
 
 
 class Simulator:
     """1 ms hybrid simulator of the planar walker."""
 
-    def __init__(self, params: PlanarParams = PlanarParams(), initial_pitch_rate: float = 0.0):
+    terrain = None  # None: flat ground (the paper); else a walker_sim.perturbations.Terrain
+
+    def __init__(self, params: PlanarParams = PlanarParams(), initial_pitch_rate: float = 0.0,
+                 terrain=None):
         self.params = params
+        if terrain is not None and not callable(getattr(terrain, "height", None)):
+            raise ValueError("terrain must provide height(step_index) -> m (walker_sim.perturbations.Terrain)")
+        self.terrain = terrain
         self.reset(initial_pitch_rate)
 
     # -- state ----------------------------------------------------------------
@@ -87,6 +109,9 @@ class Simulator:
         self.mode = "walk"           # 'walk', 'stopping' (last step before standing) or 'stand'
         self.low_level = None        # callable (theta, omega) -> ankle torque, run every tick in 'stand'
         self._pending_law = None
+        self.foot_z = 0.0            # m, stance foot height (terrain)
+        self._pushes = []            # scheduled: dicts with impulse, at_time or (at_phase, step)
+        self.pushes_applied = []     # (time s, impulse N s, pitch-rate change rad/s), in order
 
     @property
     def time(self) -> float:
@@ -163,6 +188,17 @@ class Simulator:
         tau = float(self.low_level(self.theta, self.omega))
         self.ankle_torque = max(-p.max_ankle_torque, min(p.max_ankle_torque, tau))
         h = p.dt - self.offset
+        while self._pushes:
+            due = [(push["at_time"] - self.time, i) for i, push in enumerate(self._pushes)
+                   if "at_time" in push and push["at_time"] - self.time <= h]
+            if not due:
+                break
+            s, i = min(due)
+            s = max(s, 0.0)
+            self.theta, self.omega = self._rk4(self.theta, self.omega, s)
+            self.offset += s
+            h -= s
+            self._fire(i)
         self.theta, self.omega = self._rk4(self.theta, self.omega, h)
         self.offset += h
         if abs(self.theta) > STAND_LIMIT:
@@ -175,8 +211,99 @@ class Simulator:
         l = p.leg_length
         s, c = math.sin(self.theta), math.cos(self.theta)
         return HipState(self.theta, self.omega, planar.swing_hip_angle(self.theta),
-                        2.0 * self.omega, self.foot_x + l * s, l * c,
-                        l * c * self.omega, -l * s * self.omega, self.foot_x)
+                        2.0 * self.omega, self.foot_x + l * s, self.foot_z + l * c,
+                        l * c * self.omega, -l * s * self.omega, self.foot_x, self.foot_z)
+
+    # -- perturbations --------------------------------------------------------
+    def _check_planar(self):
+        if type(self).advance is not Simulator.advance:
+            raise NotImplementedError("pushes are implemented for the planar walker only "
+                                      f"({type(self).__name__} is out of scope)")
+
+    def apply_push(self, impulse: float) -> float:
+        """Apply a horizontal impulse (N s, + forward) on the hip mass now.
+
+        The stance foot is pinned and the leg is massless and rigid, so the
+        ground takes the impulse's component along the leg and the angular
+        momentum about the stance foot changes by ``l cos(theta) J``:
+        ``delta omega = J cos(theta) / (m l)`` (1 rad/s per N s at TOP for the
+        paper's walker).  Returns delta omega (rad/s); 0 once fallen.  A push
+        that reverses the walker is caught by the usual fall detection.
+        """
+        self._check_planar()
+        pert.check_push(impulse, at_time=0.0)
+        if self.fallen:
+            return 0.0
+        p = self.params
+        d = float(impulse) * math.cos(self.theta) / (p.mass * p.leg_length)
+        self.omega += d
+        self.pushes_applied.append((self.time, float(impulse), d))
+        return d
+
+    def schedule_push(self, impulse: float, at_time: float | None = None, at_phase: float | None = None) -> None:
+        """Schedule a push at sim time ``at_time`` (s, not in the past) or at a phase of the step.
+
+        ``at_phase`` f in [0, 1): when the stance angle reaches ``f * theta_td``
+        in phase 1 (TOP to touchdown; theta_td = phi/2 on flat ground), in the
+        current step if it has not passed that angle yet, else in the next
+        one.  f = 0 pushes at the TOP instant, after the action answering it.
+        The push is applied at that exact instant inside a tick.
+        """
+        self._check_planar()
+        pert.check_push(impulse, at_time, at_phase)
+        if at_time is not None:
+            if at_time < self.time - 1e-12:
+                raise ValueError(f"push at_time {at_time} s is in the past (sim time {self.time:.6f} s)")
+            self._pushes.append({"impulse": float(impulse), "at_time": float(at_time)})
+            return
+        step = self.step
+        if self.phase == 2 or self.mode == "stand":
+            step += 1
+        elif self.theta > 0.0:
+            td = self._touchdown_target()
+            if td is None or self.theta >= at_phase * td:
+                step += 1
+        self._pushes.append({"impulse": float(impulse), "at_phase": float(at_phase), "step": step})
+
+    @property
+    def pending_pushes(self) -> int:
+        return len(self._pushes)
+
+    def _height_change(self) -> float:
+        if self.terrain is None:
+            return 0.0
+        return float(self.terrain.height(self.step + 1)) - float(self.terrain.height(self.step))
+
+    def _touchdown_target(self):
+        """Stance angle of touchdown for the current step angle and foothold (None if unreachable)."""
+        if self.terrain is None:
+            return 0.5 * self.step_angle
+        th, reason = pert.touchdown_angle_scalar(self.step_angle, self._height_change(), self.params.leg_length)
+        return None if reason else th
+
+    def _due_push(self, h: float, target):
+        """(index, s) of the first scheduled push inside the next ``h`` s of walking, or (None, h)."""
+        best, s_best = None, h
+        for i, push in enumerate(self._pushes):
+            if "at_time" in push:
+                s = max(push["at_time"] - self.time, 0.0)
+            elif self.phase == 1 and self.step >= push["step"] and target is not None:
+                tp = push["at_phase"] * target
+                if self.theta >= tp:
+                    s = 0.0
+                elif self.omega >= 0.0 and self._rk4(self.theta, self.omega, h)[0] >= tp:
+                    s = self._crossing(self.theta, self.omega, h, tp)[0]
+                else:
+                    continue
+            else:
+                continue
+            if s <= s_best and (best is None or s < s_best):
+                best, s_best = i, s
+        return best, s_best
+
+    def _fire(self, index: int) -> None:
+        push = self._pushes.pop(index)
+        self.apply_push(push["impulse"])
 
     # -- integration ----------------------------------------------------------
     def _rk4(self, theta: float, omega: float, h: float):
@@ -233,7 +360,8 @@ class Simulator:
         p = self.params
         if self.mode == "stand":
             return self._stand_tick(events)
-        if self.theta == 0.0 and self.omega == 0.0 and self.ankle_torque == 0.0 and self.phase == 1:
+        if (self.theta == 0.0 and self.omega == 0.0 and self.ankle_torque == 0.0 and self.phase == 1
+                and not self._pushes):
             # balanced at TOP with no torque: time passes, nothing moves
             self._finish_tick()
             return events
@@ -242,14 +370,35 @@ class Simulator:
             if h <= 1e-15:
                 self._finish_tick()
                 return events
+            target = self._touchdown_target() if self.phase == 1 else None
+            if self.phase == 1 and target is None:
+                if self.theta == 0.0 and self.omega == 0.0 and self.ankle_torque == 0.0:
+                    target = math.inf  # balanced at TOP: nothing moves until pushed
+                else:
+                    # the next foothold is out of the swing foot's reach
+                    dh = self._height_change()
+                    self._fall(pert.REASONS[pert.TRIPPED if dh > 0 else pert.MISSED_FOOTHOLD], events)
+                    self._finish_tick()
+                    return events
+            fire = None
+            if self._pushes:
+                fire, h_push = self._due_push(h, target)
+                if fire is not None:
+                    if h_push <= 0.0:
+                        self._fire(fire)
+                        continue
+                    h = h_push
             th1, om1 = self._rk4(self.theta, self.omega, h)
             if self.phase == 1:
-                target = 0.5 * self.step_angle
                 if th1 >= target and self.omega >= 0.0:
                     s, th, om = self._crossing(self.theta, self.omega, h, target)
                     self.offset += s
                     self.theta, self.omega = planar.impact(th, om, self.step_angle)
-                    self.foot_x += 2.0 * p.leg_length * math.sin(0.5 * self.step_angle)
+                    if self.terrain is None:
+                        self.foot_x += 2.0 * p.leg_length * math.sin(0.5 * self.step_angle)
+                    else:
+                        self.foot_x += p.leg_length * (math.sin(th) + math.sin(self.step_angle - th))
+                        self.foot_z += self._height_change()
                     self.phase = 2
                     events.append(Event("touchdown", self.time, self.step, self.omega))
                     if self.mode == "stopping":
@@ -293,6 +442,10 @@ class Simulator:
                     self._finish_tick()
                     return events
             self.theta, self.omega = th1, om1
+            if fire is not None:
+                self.offset += h
+                self._fire(fire)
+                continue
             self._finish_tick()
             return events
 
