@@ -336,11 +336,12 @@ def stick_figure(hip, leg_length: float, ground_half_length: float = 5.0,
     torso adds ``torso``, [hip, torso mass] (``torso_length`` m above the hip).
     """
     hx, hz = hip.hip_x, hip.hip_z
-    swing_foot = (hip.foot_x + 2.0 * leg_length * math.sin(hip.stance_pitch), 0.0)
+    fz = getattr(hip, "foot_z", 0.0)     # stance foot height (terrain; 0 on flat ground)
+    swing_foot = (hip.foot_x + 2.0 * leg_length * math.sin(hip.stance_pitch), fz)
     lo = math.floor(hx - ground_half_length)
     hi = math.ceil(hx + ground_half_length)
     fig = {
-        "stance": [(hip.foot_x, 0.0), (hx, hz)],
+        "stance": [(hip.foot_x, fz), (hx, hz)],
         "swing": [swing_foot, (hx, hz)],
         "hip": (hx, hz),
         "ground": [(float(lo), 0.0), (float(hi), 0.0)],
