@@ -40,6 +40,7 @@ policies: $(STAMP)
 	$(VENV)/bin/walker_dp solve --model planar --out policies/planar
 	$(VENV)/bin/walker_dp solve-stand --out policies/planar_stand
 	$(PY) -m walker_dp_controller.torso_cli solve-both --out policies
+	nice -n 10 $(VENV)/bin/walker_dp solve --model roll --out policies/roll
 
 robustness: $(STAMP)
 	nice -n 10 $(VENV)/bin/walker_dp robustness --model planar --out docs/robustness.md
@@ -47,6 +48,7 @@ robustness: $(STAMP)
 figures: $(STAMP)
 	$(VENV)/bin/walker_dp plot --model planar --out docs/figures
 	$(VENV)/bin/walker_dp plot --model torso --out docs/figures
+	$(VENV)/bin/walker_dp plot --model roll --out docs/figures
 
 clean:
 	rm -rf build install log .pytest_cache

@@ -62,7 +62,9 @@ def _assignments(items, allowed, what) -> dict:
 
 from . import torso_cli  # noqa: E402  (pure: imports its heavy parts lazily)
 
-MODELS = torso_cli.add_torso_models(("planar",))
+from . import roll_cli  # noqa: E402  (pure: imports its heavy parts lazily)
+
+MODELS = roll_cli.add_roll_models(torso_cli.add_torso_models(("planar",)))
 
 
 def _check_model(args):
@@ -101,6 +103,12 @@ def cmd_solve(args):
     if any(v <= 0 for v in velocities):
         raise CliError("velocities must be positive (m/s)")
     _check_model(args)
+    if roll_cli.is_roll_model(args.model):
+        pols, timings = roll_cli.solve(args.out, args.velocities, discount=args.discount,
+                                       method=args.method, progress=not args.quiet)
+        print(f"transition table: {timings['table_seconds']:.1f} s; solves: {sum(timings['solve_seconds']):.1f} s "
+              f"for {len(pols)} roll policies; wrote {args.out}")
+        return 0
     if torso_cli.is_torso_model(args.model):
         pols, timings = torso_cli.solve(args.model, args.out, args.velocities, discount=args.discount,
                                         method=args.method, progress=not args.quiet)
@@ -136,6 +144,10 @@ def _equilibrium_rows(lib):
 
 
 def cmd_equilibria(args):
+    if roll_cli.is_roll_model(args.model):
+        rows = roll_cli.equilibria_rows(_library(args))
+        print(json.dumps(rows, indent=2) if args.json else roll_cli.format_equilibria(rows))
+        return 0
     if torso_cli.is_torso_model(args.model):
         rows = torso_cli.equilibria_rows(_library(args))
         print(json.dumps(rows, indent=2) if args.json else torso_cli.format_equilibria(rows, args.model))
@@ -157,6 +169,16 @@ def cmd_equilibria(args):
 def cmd_stepmap(args):
     from walker_sim.models import planar
     _check_model(args)
+    if roll_cli.is_roll_model(args.model):
+        st = _assignments(args.state, roll_cli.STATE_NAMES, "state")
+        ac = _assignments(args.action, roll_cli.ACTION_NAMES, "action")
+        try:
+            roll_cli.check_stepmap_input(st, ac)
+        except ValueError as e:
+            raise CliError(f"{e}; give values inside the model's ranges") from None
+        out = roll_cli.stepmap_json(st, ac)
+        print(json.dumps(out) if args.json else out)
+        return 0
     if torso_cli.is_torso_model(args.model):
         st = _assignments(args.state, torso_cli.STATE_NAMES, "state")
         ac = _assignments(args.action, torso_cli.ACTION_NAMES, "action")
@@ -179,6 +201,9 @@ def cmd_stepmap(args):
 
 def _schedule_run(args):
     from .closed_loop import run_schedule, settle_table
+    if roll_cli.is_roll_model(args.model):
+        raise CliError("the velocity-schedule closed loop is not available for --model roll; "
+                       "`python -m walker_dp_controller.roll_cli check` runs its roll-recovery closed loop")
     lib = _library(args)
     try:
         for v in args.schedule:
@@ -215,6 +240,16 @@ def cmd_plot(args):
     from . import figures
     from .closed_loop import format_settle_table
     _check_model(args)
+    if roll_cli.is_roll_model(args.model):
+        from .policy import PolicyFileError
+        try:
+            res = roll_cli.plot(args.out, args.policies)
+        except PolicyFileError as e:
+            raise CliError(f"cannot load policies: {e}", EXIT_FAILED) from None
+        print(json.dumps(res["claims"], indent=2, default=float))
+        for f in res["files"]:
+            print(f"wrote {f}")
+        return 0
     if torso_cli.is_torso_model(args.model):
         # Figs. 9-11 have their own schedules (the paper's); --policies is the root of both sets
         res = torso_cli.plot(args.out, *((Path(args.policies) / "torso", Path(args.policies) / "torso_vertical")
@@ -249,6 +284,8 @@ def cmd_plot(args):
 
 def cmd_compare(args):
     from .compare import compare, format_comparison
+    if roll_cli.is_roll_model(args.model):
+        raise CliError("compare covers the planar walker; --model roll is not supported")
     lib = _library(args)
     print(format_comparison(compare(lib)))
     return 0
@@ -278,7 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     def model_arg(sp):
         sp.add_argument("--model", default="planar",
-                        help="walker model: planar, torso or torso-vertical (torso held vertical)")
+                        help="walker model: planar, torso, torso-vertical (torso held vertical) or roll (3D, with roll)")
 
     def grid_args(sp):
         sp.add_argument("--states", type=int, default=301,
@@ -322,9 +359,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("stepmap", help="one TOP-to-TOP step of the model")
     model_arg(m)
-    m.add_argument("--state", nargs="+", default=[], metavar="NAME=VALUE", help="pitch_rate=X (rad/s)")
+    m.add_argument("--state", nargs="+", default=[], metavar="NAME=VALUE",
+                   help="pitch_rate=X (rad/s); --model roll adds roll=R (rad, |R| <= 0.25, + hip right "
+                        "of the foot) roll_rate=RR (rad/s, |RR| <= 0.5)")
     m.add_argument("--action", nargs="+", default=[], metavar="NAME=VALUE",
-                   help="step_angle=P (rad, (0,1)) ankle_torque=T (N m, [-1,1])")
+                   help="step_angle=P (rad, (0,1)) ankle_torque=T (N m, [-1,1]); --model roll adds "
+                        "step_roll=PR (rad, |PR| <= 0.5, + swing foot right of the hip)")
     m.add_argument("--json", action="store_true")
     m.set_defaults(func=cmd_stepmap)
 
@@ -365,6 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--out", required=True, help="output PNG path")
     pb.add_argument("--namespace", default="", help="namespace of the walker topics in the bag")
     pb.set_defaults(func=cmd_plot_bag)
+
     return p
 
 

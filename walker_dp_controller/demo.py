@@ -57,16 +57,28 @@ class Step:
     torso_angle: float | None = None  # rad at this TOP (walker with a torso)
     torso_rate: float | None = None   # rad/s at this TOP (walker with a torso)
     torso_target: float | None = None  # rad, commanded at this TOP (walker with a torso)
+    roll: float | None = None          # rad at this TOP (walker with roll)
+    roll_rate: float | None = None     # rad/s at this TOP (walker with roll)
+    step_roll: float | None = None     # rad, commanded at this TOP (walker with roll)
 
     @property
     def state(self) -> tuple:
         """The Poincare state the policies look up."""
-        return (self.pitch_rate,) if self.torso_angle is None else (self.pitch_rate, self.torso_angle)
+        if self.torso_angle is not None:
+            return (self.pitch_rate, self.torso_angle)
+        if self.roll is not None:
+            return (self.pitch_rate, self.roll, self.roll_rate)
+        return (self.pitch_rate,)
 
     @property
-    def actions(self) -> tuple:
-        base = (self.step_angle, self.ankle_torque)
-        return base if self.torso_angle is None else base + (self.torso_target,)
+    def actions(self) -> dict:
+        """The commanded actions by name (the policies' action names)."""
+        out = {"step_angle": self.step_angle, "ankle_torque": self.ankle_torque}
+        if self.torso_angle is not None:
+            out["torso_target"] = self.torso_target
+        if self.roll is not None:
+            out["step_roll"] = self.step_roll
+        return out
 
 
 @dataclass
@@ -95,8 +107,9 @@ def find_switches(segments: list, steps: list) -> None:
             st = steps[k]
             if st.step_angle is None:
                 continue
-            want = seg.policy.action(*st.state)
-            if all(math.isclose(a, b, abs_tol=1e-9) for a, b in zip(want, st.actions)):
+            want = dict(zip(seg.policy.action_names, seg.policy.action(*st.state)))
+            got = st.actions
+            if all(math.isclose(want[k], got[k], abs_tol=1e-9) for k in want):
                 seg.switch_top = k
                 break
 
@@ -287,7 +300,7 @@ class Run:
             raise DemoError("the simulator was reset during the run")
         self._by_stamp[top.stamp_ns] = len(self.steps)
         self.steps.append(Step(top.stamp_ns, top.pitch_rate, torso_angle=top.torso_angle,
-                               torso_rate=top.torso_rate))
+                               torso_rate=top.torso_rate, roll=top.roll, roll_rate=top.roll_rate))
         self.last_progress = time.monotonic()
         index = len(self.steps) - 1
         if index == 0:
@@ -308,17 +321,20 @@ class Run:
                                        msg.name, msg.position, msg.effort, model=self.sim_model)
         except w.MessageError:
             return
+        args = (cmd.step_angle, cmd.ankle_torque, cmd.torso_pitch, cmd.lateral_step_angle)
         if cmd.stamp_ns in self._by_stamp:
-            self._command(cmd.stamp_ns, cmd.step_angle, cmd.ankle_torque, cmd.torso_pitch)
+            self._command(cmd.stamp_ns, *args)
         else:
-            self._pending_cmds[cmd.stamp_ns] = (cmd.step_angle, cmd.ankle_torque, cmd.torso_pitch)
+            self._pending_cmds[cmd.stamp_ns] = args
 
-    def _command(self, stamp_ns, step_angle, torque, torso_target=0.0):
+    def _command(self, stamp_ns, step_angle, torque, torso_target=0.0, step_roll=0.0):
         index = self._by_stamp[stamp_ns]
         st = self.steps[index]
         st.step_angle, st.ankle_torque = step_angle, torque
         if st.torso_angle is not None:
             st.torso_target = torso_target
+        if st.roll is not None:
+            st.step_roll = step_roll
         # send the next segment's speed one step ahead if this step ends past its start:
         # the controller then answers the next TOP with the new policy
         if self.origin_s is not None and self.next_segment < len(self.segments) \
@@ -384,6 +400,17 @@ def _step_time_predictor(sim_model: str, leg_length: float):
             ev = sim.run_to_top(tp.max_step_time)
             return ev.time if ev is not None and ev.kind == "top" else None
         return torso_time
+    if sim_model == "roll":
+        from walker_sim.models.roll import RollParams
+        from walker_sim.roll_simulator import RollSimulator
+        rp = RollParams(leg_length=leg_length)
+
+        def roll_time(st):
+            sim = RollSimulator(rp, st.pitch_rate, st.roll, st.roll_rate)
+            sim.set_action(st.step_angle, st.ankle_torque, st.step_roll)
+            ev = sim.run_to_top(rp.max_step_time)
+            return ev.time if ev is not None and ev.kind == "top" else None
+        return roll_time
     from walker_sim.models.planar import PlanarParams, step_map
     pp = PlanarParams(leg_length=leg_length)
 
@@ -401,15 +428,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fast", action="store_true",
                    help="lockstep: the sim runs as fast as the controller answers (capped by "
                         "--max-factor) instead of in real time (default: real time, about 30 s)")
-    p.add_argument("--model", default="planar", choices=["planar", "torso", "torso-vertical"],
-                   help="policy set: planar, torso (torso used) or torso-vertical (torso held "
-                        "vertical); the torso sets run walker_sim model:=torso (default planar)")
+    p.add_argument("--model", default="planar", choices=["planar", "torso", "torso-vertical", "roll"],
+                   help="policy set: planar, torso (torso used), torso-vertical (torso held "
+                        "vertical; both run walker_sim model:=torso) or roll (3D, with roll; the "
+                        "walk starts with a roll perturbation) (default planar)")
     p.add_argument("--schedule", default=",".join(f"{v:g}" for v in PAPER_SCHEDULE),
                    help="comma-separated design velocities v (m/s) of the policies to switch "
                         "through (default: the paper's 2.5,1,5,0.75,10,2.5)")
     p.add_argument("--hold", type=float, default=None,
                    help="s of sim time each speed is held, > 0 (default 5 for planar as in Fig. 6, "
                         "8 for the torso sets as in Fig. 9)")
+    p.add_argument("--initial-roll", type=float, default=0.1,
+                   help="--model roll: stance roll at TOP 0, rad in [-0.25, 0.25] (default 0.1)")
+    p.add_argument("--initial-roll-rate", type=float, default=0.0,
+                   help="--model roll: roll rate at TOP 0, rad/s in [-0.5, 0.5] (default 0)")
     p.add_argument("--name", help="run name (default demo_<model>_YYYYmmdd-HHMMSS)")
     p.add_argument("--bags-dir", default="bags", help="folder of the bag (default bags)")
     p.add_argument("--figure", help="PNG to draw from the bag (default <bag>/fig6.png)")
@@ -475,6 +507,9 @@ def walk(args, segments, leg_length: float, env: dict, bag_dir: Path, log_dir: P
     try:
         from .ros_msgs import SIM_MODEL_OF
         ros_sim = ["--ros-args", "-p", f"model:={SIM_MODEL_OF[args.model]}"]
+        if args.model == "roll":
+            ros_sim += ["-p", f"initial_roll:={args.initial_roll!r}",
+                        "-p", f"initial_roll_rate:={args.initial_roll_rate!r}"]
         ros = ["--ros-args", "-p", f"model:={args.model}"]
         watchers = 2 if record else 1    # the recorder and this node
         if record:
@@ -539,8 +574,12 @@ def main(argv=None) -> int:
         parser.error(f"--schedule must be comma-separated numbers, got {args.schedule!r}")
     if not schedule or not all(math.isfinite(v) for v in schedule):
         parser.error("--schedule needs at least one finite velocity")
+    if not (math.isfinite(args.initial_roll) and abs(args.initial_roll) <= 0.25
+            and math.isfinite(args.initial_roll_rate) and abs(args.initial_roll_rate) <= 0.5):
+        parser.error("--initial-roll must be in [-0.25, 0.25] rad and --initial-roll-rate in "
+                     "[-0.5, 0.5] rad/s")
     if args.hold is None:
-        args.hold = 5.0 if args.model == "planar" else 8.0
+        args.hold = 8.0 if args.model.startswith("torso") else 5.0
     if not (math.isfinite(args.hold) and args.hold > 0):
         parser.error(f"--hold must be > 0 s, got {args.hold}")
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:

@@ -54,8 +54,8 @@ class DpControllerNode(Node):
         super().__init__(node_name, **kwargs)
         self.declare_parameter("model", "planar", ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="policy set: planar, torso (torso angle used) or torso-vertical (torso "
-                        "held vertical); the last two drive walker_sim model:=torso",
+            description="policy set: planar, torso (torso angle used), torso-vertical (torso "
+                        "held vertical; both drive walker_sim model:=torso) or roll (3D, with roll)",
             additional_constraints="one of: " + ", ".join(MODELS)))
         self.declare_parameter("policy_dir", "", ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, read_only=True,
@@ -196,7 +196,8 @@ class DpControllerNode(Node):
             acts = law.lookup(state)
             names, pos, eff = wire.step_command_values(
                 float(acts["step_angle"]), float(acts["ankle_torque"]), top.step,
-                torso_target=float(acts["torso_target"]) if "torso_target" in acts else 0.0)
+                torso_target=float(acts["torso_target"]) if "torso_target" in acts else 0.0,
+                step_roll=float(acts["step_roll"]) if "step_roll" in acts else 0.0)
         m = self._cmd
         m.header.stamp = msg.header.stamp
         m.name, m.position, m.effort = list(names), pos, eff

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 
 #: policy set (controller ``model``) -> the ``walker_sim`` model it drives
-SIM_MODEL_OF = {"planar": "planar", "torso": "torso", "torso-vertical": "torso"}
+SIM_MODEL_OF = {"planar": "planar", "torso": "torso", "torso-vertical": "torso", "roll": "roll"}
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,7 @@ def active_policy_json(policy, index: int, commanded_speed: float) -> str:
     ``top_pitch_rate`` (rad/s, its equilibrium TOP pitch rate: the desired
     TOP pitch rate), ``step_angle`` (rad) and ``ankle_torque`` (N m) at
     equilibrium (the torso models add ``torso_angle``, rad, the equilibrium
-    torso target), ``commanded_speed`` (m/s, as received; null before any
+    torso target; the roll set adds ``step_roll``, rad), ``commanded_speed`` (m/s, as received; null before any
     cmd_vel), ``index`` and ``model``.
     """
     eq = policy.equilibrium
@@ -76,4 +76,6 @@ def active_policy_json(policy, index: int, commanded_speed: float) -> str:
     }
     if "torso_angle" in eq:
         body["torso_angle"] = float(eq["torso_angle"])   # rad, equilibrium torso target
+    if "step_roll" in eq:
+        body["step_roll"] = float(eq["step_roll"])       # rad, equilibrium lateral placement
     return json.dumps(body, sort_keys=True)

@@ -21,6 +21,9 @@ ankle torque      ``step_command``  ``effort`` of ``stance_pitch`` (else
 torso target      ``step_command``  ``position`` of ``torso_pitch``, rad (walker with a
                                     torso: a third panel)
 TOP torso angle   ``top``           ``position`` of ``torso_pitch``, rad
+roll at TOP       ``top``           ``position`` / ``velocity`` of ``stance_roll``, rad,
+                                    rad/s (walker with roll: a third panel)
+step roll         ``step_command``  ``position`` of ``hip_roll``, rad
 time              ``top``,          ``header.stamp`` (sim time); a new
                   ``step_command``  ``active_policy`` starts at the stamp of the
                                     first ``step_command`` received after it (the
@@ -148,6 +151,10 @@ def plot_bag(bag_dir, out_png, namespace: str = "") -> dict:
     top_torso = [_joint(msg, TORSO_JOINTS, ("position",), None) for _log, msg in rows[top_t]]
     cmd_torso = [_joint(msg, TORSO_JOINTS, ("position",), None) for _log, msg in rows[step_t]]
     has_torso = any(v is not None for v in top_torso)
+    top_roll = [(_joint(msg, ("stance_roll",), ("position",), None),
+                 _joint(msg, ("stance_roll",), ("velocity",), None)) for _log, msg in rows[top_t]]
+    cmd_roll = [_joint(msg, ("hip_roll",), ("position",), None) for _log, msg in rows[step_t]]
+    has_roll = any(v[0] is not None for v in top_roll)
     # sim time of a receive time, from the stamped messages (the others carry no stamp)
     stamped = sorted([(r[0], r[1]) for r in tops] + [(r[0], r[1]) for r in cmds])
     if stamped and all(s == 0.0 for _l, s in stamped):
@@ -175,7 +182,7 @@ def plot_bag(bag_dir, out_png, namespace: str = "") -> dict:
     if not desired:
         warnings.append("no desired TOP pitch rate found (see walker_sim.bagplot for the fields read)")
 
-    if has_torso:
+    if has_torso or has_roll:
         fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     else:
         fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
@@ -212,6 +219,18 @@ def plot_bag(bag_dir, out_png, namespace: str = "") -> dict:
                     label="torso target (rad)")
         a3.set_ylabel("torso (rad)")
         a3.grid(alpha=0.3)
+    if has_roll:
+        axes = (a1, a2, a3)
+        tr = [(t[1], r, rr) for t, (r, rr) in zip(tops, top_roll) if r is not None]
+        a3.plot([x[0] for x in tr], [x[1] for x in tr], "g-", marker=".", label="roll at TOP (rad)")
+        a3.plot([x[0] for x in tr], [x[2] for x in tr], "m-", marker=".",
+                label="roll rate at TOP (rad/s)")
+        cr = [(c[1], v) for c, v in zip(cmds, cmd_roll) if v is not None]
+        if cr:
+            a3.step([x[0] for x in cr], [x[1] for x in cr], "k--", where="post",
+                    label="lateral placement step_roll (rad)")
+        a3.set_ylabel("roll")
+        a3.grid(alpha=0.3)
     axes[-1].set_xlabel("sim time (s)")
     for dmg in report.damage:   # shade what the damaged chunks covered
         if dmg.start_ns is not None and dmg.end_ns is not None:
@@ -243,6 +262,8 @@ def plot_bag(bag_dir, out_png, namespace: str = "") -> dict:
             "ankle_torque": [c[3] for c in cmds],
             "top_torso_angle": [v for v in top_torso if v is not None] if has_torso else [],
             "torso_target": [v for v in cmd_torso if v is not None] if has_torso else [],
+            "top_roll": [r for r, _rr in top_roll if r is not None] if has_roll else [],
+            "step_roll": [v for v in cmd_roll if v is not None] if has_roll else [],
             "desired_time_s": [d[0] for d in sorted(desired)],
             "desired_top_pitch_rate": [d[1] for d in sorted(desired)],
         },

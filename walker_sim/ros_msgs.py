@@ -25,18 +25,24 @@ HIP_STATE_JOINTS = ("stance_pitch", "hip_pitch", "hip_x", "hip_z")
 #: The walker with a torso adds torso_pitch: torso angle from vertical rad
 #: (+ leaning forward) / rad/s / the torso servo's hip torque on the torso N m.
 TORSO_HIP_STATE_JOINTS = HIP_STATE_JOINTS + ("torso_pitch",)
+#: The walker with roll adds stance_roll: stance leg roll rad (+ = hip right of the
+#: foot, REP 103) / rad/s / 0; hip_roll: the swing leg's roll hip angle rad / 0 / 0;
+#: hip_y: lateral hip position m (+ right) / m/s / 0.
+ROLL_HIP_STATE_JOINTS = HIP_STATE_JOINTS + ("stance_roll", "hip_roll", "hip_y")
 #: ``top`` entries: stance_pitch (position 0, velocity = TOP pitch rate rad/s),
 #: step_index (position = step index since start or reset); the walker with a
 #: torso adds torso_pitch (position = torso angle at TOP rad, velocity = its rate rad/s).
 TOP_JOINTS = ("stance_pitch", "step_index")
 TORSO_TOP_JOINTS = TOP_JOINTS + ("torso_pitch",)
+#: The walker with roll adds stance_roll (position = roll at TOP rad, velocity = roll rate rad/s).
+ROLL_TOP_JOINTS = TOP_JOINTS + ("stance_roll",)
 #: The step_command entries each model takes beyond hip_pitch and the ankle torque.
-MODEL_COMMAND_EXTRAS = {"planar": (), "torso": ("torso_pitch",)}
+MODEL_COMMAND_EXTRAS = {"planar": (), "torso": ("torso_pitch",), "roll": ("hip_roll",)}
 
 
 def hip_state_joints(model: str) -> tuple:
     """The ``hip_state`` entry names of a simulated model."""
-    return TORSO_HIP_STATE_JOINTS if model == "torso" else HIP_STATE_JOINTS
+    return {"torso": TORSO_HIP_STATE_JOINTS, "roll": ROLL_HIP_STATE_JOINTS}.get(model, HIP_STATE_JOINTS)
 #: ``step_command`` entries written by the controller (all carried in
 #: ``position`` except the torque, which is ``stance_pitch`` effort).
 STEP_COMMAND_JOINTS = ("hip_pitch", "stance_pitch", "hip_roll", "torso_pitch", "step_index")
@@ -154,20 +160,29 @@ def hip_state_values(hip, ankle_torque: float) -> tuple:
         pos.append(hip.torso_pitch)
         vel.append(hip.torso_pitch_rate)
         eff.append(hip.hip_torque)
+    if hasattr(hip, "stance_roll"):
+        pos += [hip.stance_roll, hip.hip_roll, hip.hip_y]
+        vel += [hip.stance_roll_rate, 0.0, hip.hip_vy]
+        eff += [0.0, 0.0, 0.0]
     return tuple(pos), tuple(vel), tuple(eff)
 
 
-def top_values(step: int, pitch_rate: float, torso=None) -> tuple:
+def top_values(step: int, pitch_rate: float, torso=None, roll=None) -> tuple:
     """(names, position, velocity) of a ``top`` message.
 
     ``torso``: (angle rad, rate rad/s) of the torso at this TOP, for the
-    walker with a torso; None for the planar walker.
+    walker with a torso; ``roll``: (roll rad, roll rate rad/s) for the walker
+    with roll; None for the planar walker.
     """
-    if torso is None:
-        return TOP_JOINTS, [0.0, float(step)], [float(pitch_rate), 0.0]
-    angle, rate = torso
-    return (TORSO_TOP_JOINTS, [0.0, float(step), float(angle)],
-            [float(pitch_rate), 0.0, float(rate)])
+    if torso is not None:
+        angle, rate = torso
+        return (TORSO_TOP_JOINTS, [0.0, float(step), float(angle)],
+                [float(pitch_rate), 0.0, float(rate)])
+    if roll is not None:
+        angle, rate = roll
+        return (ROLL_TOP_JOINTS, [0.0, float(step), float(angle)],
+                [float(pitch_rate), 0.0, float(rate)])
+    return TOP_JOINTS, [0.0, float(step)], [float(pitch_rate), 0.0]
 
 
 class MessageError(ValueError):
@@ -183,10 +198,13 @@ class TopEvent:
     pitch_rate: float          # rad/s
     torso_angle: float | None = None   # rad at TOP (walker with a torso), else None
     torso_rate: float | None = None    # rad/s at TOP (walker with a torso), else None
+    roll: float | None = None          # rad at TOP (walker with roll), else None
+    roll_rate: float | None = None     # rad/s at TOP (walker with roll), else None
 
     def state(self, state_names) -> list:
         """The Poincare state a policy with ``state_names`` looks up; MessageError if absent."""
-        values = {"pitch_rate": self.pitch_rate, "torso_angle": self.torso_angle}
+        values = {"pitch_rate": self.pitch_rate, "torso_angle": self.torso_angle,
+                  "roll": self.roll, "roll_rate": self.roll_rate}
         out = []
         for n in state_names:
             v = values.get(n)
@@ -246,8 +264,13 @@ def parse_top(stamp_ns: int, names, position, velocity) -> TopEvent:
     if "torso_pitch" in pos:
         torso_angle = _finite(pos["torso_pitch"], "TOP torso angle")
         torso_rate = _finite(vel.get("torso_pitch", 0.0), "TOP torso rate")
+    roll = roll_rate = None
+    if "stance_roll" in pos:
+        roll = _finite(pos["stance_roll"], "TOP roll")
+        roll_rate = _finite(vel.get("stance_roll", 0.0), "TOP roll rate")
     return TopEvent(int(stamp_ns), _index(pos["step_index"], "step_index"),
-                    _finite(vel["stance_pitch"], "TOP pitch rate"), torso_angle, torso_rate)
+                    _finite(vel["stance_pitch"], "TOP pitch rate"), torso_angle, torso_rate,
+                    roll, roll_rate)
 
 
 def parse_step_command(stamp_ns: int, names, position, effort, model: str = "planar") -> StepCommand:

@@ -52,12 +52,15 @@ from visualization_msgs.msg import Marker, MarkerArray
 from . import perturbations as pert
 from . import ros_msgs
 from .models.planar import PlanarParams
+from .models.roll import RollParams
 from .models.torso import TorsoParams
+from .roll_simulator import RollSimulator
 from .simulator import TICK_NS, Simulator
 from .torso_simulator import TorsoSimulator
 
 #: model name -> (parameters, simulator class)
-MODELS = {"planar": (PlanarParams, Simulator), "torso": (TorsoParams, TorsoSimulator)}
+MODELS = {"planar": (PlanarParams, Simulator), "torso": (TorsoParams, TorsoSimulator),
+          "roll": (RollParams, RollSimulator)}
 
 
 def qos_profile(topic: str, depth: int | None = None) -> QoSProfile:
@@ -105,7 +108,8 @@ class SimNode(Node):
         super().__init__(node_name, **kwargs)
         self.declare_parameter("model", "planar", ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="walker model to simulate: planar (compass gait) or torso (with a torso)",
+            description="walker model to simulate: planar (compass gait), torso (with a torso) "
+                        "or roll (3D compass gait with roll)",
             additional_constraints="one of: " + ", ".join(MODELS)))
         self.model = self.get_parameter("model").value
         if self.model not in MODELS:
@@ -133,10 +137,15 @@ class SimNode(Node):
         elif self.model == "planar":
             terrain = self.perturbations.terrain
             self.sim = sim_cls(p, self._initial_rate, terrain=None if terrain.is_flat else terrain)
+        elif self.model == "roll":
+            self.sim = sim_cls(p, self._initial_rate, g("initial_roll").value,
+                               g("initial_roll_rate").value)
         else:
             self.sim = sim_cls(p, self._initial_rate)
         self._push_phase = g("push_phase").value
+        self._initial_roll = {n: g(n).value for n in ("initial_roll", "initial_roll_rate")}
         self._torso = self.model == "torso"
+        self._roll = self.model == "roll"
         self._now = wall_clock
 
         self._pub_hip = self.create_publisher(JointState, "hip_state", qos_profile("hip_state"))
@@ -240,6 +249,11 @@ class SimNode(Node):
             "push_phase": _double("pushes stamped 0: -1 = at once; f in [0, 1) = when the stance "
                                   "angle reaches f of its touchdown angle in the coming step",
                                   -1.0, -1.0, 0.999, read_only=True),
+            # the walker with roll: its TOP 0 state besides the pitch rate
+            "initial_roll": _double("model roll: stance roll (rad, + = hip right of the foot) at TOP 0 "
+                                    "after start and each reset", 0.0, -0.25, 0.25),
+            "initial_roll_rate": _double("model roll: roll rate (rad/s) at TOP 0 after start and "
+                                         "each reset", 0.0, -0.5, 0.5),
         }.items():
             self.declare_parameter(name, default, desc)
 
@@ -250,6 +264,8 @@ class SimNode(Node):
                                           "leg_length_scale", "torque_limit_scale")}
         nominal = {"terrain_amplitude": 0.0, "top_noise": 0.0, "mass_scale": 1.0,
                    "leg_length_scale": 1.0, "torque_limit_scale": 1.0}
+        if self.model != "roll" and (g("initial_roll").value or g("initial_roll_rate").value):
+            raise ConfigError("initial_roll and initial_roll_rate are for model roll only")
         if self.model != "planar":
             changed = [n for n, v in values.items() if v != nominal[n]]
             if changed or g("push_phase").value != -1.0:
@@ -275,6 +291,8 @@ class SimNode(Node):
                     self._anchor = None
                 elif prm.name == "initial_pitch_rate":
                     self._initial_rate = prm.value
+                elif prm.name in ("initial_roll", "initial_roll_rate"):
+                    self._initial_roll[prm.name] = prm.value
                 elif prm.name == "command_timeout":
                     self._timeout_ns = int(prm.value * 1e9)
             self._cond.notify_all()
@@ -375,13 +393,14 @@ class SimNode(Node):
                                 f"the TOP at that stamp (step {sim.step})")
         if self._answered:
             return self._reject(f"step_command ignored: TOP {sim.step} was already answered")
-        if cmd.stand and self._torso:
+        if cmd.stand and self.model != "planar":
             return self._reject("stand step_command ignored: stopping and standing is only "
                                 "available for the planar walker")
         if cmd.stand and self._stand_law is None:
             return self._reject("stand step_command ignored: no stand_law received yet")
-        action = (cmd.step_angle, cmd.ankle_torque) + ((cmd.torso_pitch,) if self._torso else ())
-        if not self._torso and not self.perturbations.mismatch.is_nominal:
+        action = (cmd.step_angle, cmd.ankle_torque) + ((cmd.torso_pitch,) if self._torso else ()) \
+            + ((cmd.lateral_step_angle,) if self._roll else ())
+        if self.model == "planar" and not self.perturbations.mismatch.is_nominal:
             # the simulated ankle saturates at its (scaled) limit instead of refusing
             action = pert.saturate_action(cmd.step_angle, cmd.ankle_torque, sim.params)
         try:
@@ -407,7 +426,7 @@ class SimNode(Node):
         v = msg.vector
         stamp_ns = ros_msgs.join_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
         with self._cond:
-            if self._torso:
+            if self.model != "planar":
                 return self._reject("push ignored: pushes are implemented for the planar walker only")
             if not all(math.isfinite(c) for c in (v.x, v.y, v.z)) or v.y != 0.0 or v.z != 0.0:
                 return self._reject(f"push ignored: vector must be finite with y = z = 0 "
@@ -485,7 +504,8 @@ class SimNode(Node):
         if self.perturbations.noise.sigma > 0.0:
             rate = self.perturbations.observe(self.sim.step, rate, self.sim.params.max_pitch_rate)
         names, pos, vel = ros_msgs.top_values(self.sim.step, rate,
-                                              self.sim.last_top_torso if self._torso else None)
+                                              self.sim.last_top_torso if self._torso else None,
+                                              self.sim.last_top_roll if self._roll else None)
         m = self._top_msg
         m.header.stamp = _stamp(t)
         m.name, m.position, m.velocity = list(names), pos, vel
@@ -520,7 +540,9 @@ class SimNode(Node):
                 "mode": sim.mode, "stance_pitch": f"{sim.theta:.6f}",
                 "stance_pitch_rate": f"{sim.omega:.6f}",
                 **({"torso_target": f"{sim.torso_target:.6f}", "torso_pitch": f"{sim.psi:.6f}"}
-                   if self._torso else {})})
+                   if self._torso else {}),
+                **({"step_roll": f"{sim.step_roll:.6f}", "stance_roll": f"{sim.phi:.6f}",
+                    "stance_roll_rate": f"{sim.rho:.6f}"} if self._roll else {})})
         m.values = [KeyValue(key=k, value=v) for k, v in pairs]
         self._pub_status.publish(m)
 
@@ -565,7 +587,11 @@ class SimNode(Node):
     def _begin_episode(self, reset: bool) -> None:
         """Sim at TOP 0 (standing or initial_pitch_rate); publish its state (lock held)."""
         if reset:
-            self.sim.reset(self._initial_rate)
+            if self._roll:
+                self.sim.reset(self._initial_rate, self._initial_roll["initial_roll"],
+                               self._initial_roll["initial_roll_rate"])
+            else:
+                self.sim.reset(self._initial_rate)
             self._pushes = 0
             # keep node sim time monotonic: the new episode starts 1 ms after the last boundary
             self._base_ns = self._last_boundary_ns + TICK_NS

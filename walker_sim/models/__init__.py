@@ -1,7 +1,7 @@
 """Walker models: one module per walker, shared by the simulator and the DP solver."""
-from . import planar, torso
+from . import planar, roll, torso
 
-MODELS = {"planar": planar, "torso": torso}
+MODELS = {"planar": planar, "torso": torso, "roll": roll}
 
 
 def get_model(name: str):
