@@ -11,7 +11,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_LOG_DIR ?= $(CURDIR)/log/ros
 export MPLBACKEND := Agg
 
-.PHONY: venv test demo bench soak policies figures robustness clean
+.PHONY: venv test demo bench soak policies figures robustness sweep clean
 
 venv: $(STAMP)
 
@@ -44,6 +44,11 @@ policies: $(STAMP)
 
 robustness: $(STAMP)
 	nice -n 10 $(VENV)/bin/walker_dp robustness --model planar --out docs/robustness.md
+
+# the cost-weight sweep behind docs/sweep.md (147 cells, 40 min with one worker on a busy 2-core machine; rerun to resume)
+sweep: $(STAMP)
+	nice -n 10 $(VENV)/bin/walker_dp sweep --model planar --spec sweeps/paper_weights.yaml --out out/sweep_paper_weights
+	$(VENV)/bin/walker_dp sweep-report out/sweep_paper_weights
 
 figures: $(STAMP)
 	$(VENV)/bin/walker_dp plot --model planar --out docs/figures

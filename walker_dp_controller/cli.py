@@ -8,6 +8,8 @@ Subcommands (units: rad, rad/s, N m, s, m/s):
 * ``simulate``    the offline closed loop over a velocity schedule, with the settle table
 * ``plot``        the paper's figures (Figs. 3-6) as PNG
 * ``plot-bag``    a Fig. 6-style figure from a recorded bag
+* ``sweep``       policy libraries over grids of cost weights / model parameters, on Dask
+* ``sweep-report`` trade-off figures and a markdown summary of a sweep
 * ``robustness``  pushes, terrain, model mismatch, TOP noise and basins of every policy
 """
 from __future__ import annotations
@@ -296,6 +298,43 @@ def cmd_robustness(args):
     return run(args)
 
 
+def cmd_sweep(args):
+    from .sweep import SweepError, load_spec, run_sweep
+    try:
+        spec = load_spec(args.spec)
+        if spec["model"] != args.model:
+            raise SweepError(f"--model {args.model} but the spec says model: {spec['model']}; make them agree")
+        if args.workers is not None and args.workers < 1:
+            raise SweepError("--workers must be at least 1")
+        if args.scheduler and args.workers is not None:
+            raise SweepError("--workers sizes the embedded cluster; with --scheduler, start workers "
+                             "with `dask worker ADDRESS` instead")
+        res = run_sweep(spec, args.out, scheduler=args.scheduler, n_workers=args.workers,
+                        progress=not args.quiet)
+    except SweepError as e:
+        raise CliError(str(e)) from None
+    except KeyboardInterrupt:
+        print(f"walker_dp: interrupted; finished cells are kept in {args.out}, rerun the same "
+              f"command to resume", file=sys.stderr)
+        return 130
+    print(json.dumps(res))
+    return 0
+
+
+def cmd_sweep_report(args):
+    from .sweep import SweepError
+    from .sweep_report import write_report
+    try:
+        res = write_report(args.dir, args.out)
+    except SweepError as e:
+        raise CliError(str(e)) from None
+    print(res["text"])
+    for f in res["figures"]:
+        print(f"wrote {f}")
+    print(f"wrote {res['markdown']}")
+    return 0
+
+
 def cmd_plot_bag(args):
     try:
         from walker_sim.bagplot import plot_bag
@@ -406,6 +445,23 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--namespace", default="", help="namespace of the walker topics in the bag")
     pb.set_defaults(func=cmd_plot_bag)
 
+    sw = sub.add_parser("sweep", help="solve and measure policy libraries over a grid of cost weights, "
+                                      "model parameters and grid resolutions, on Dask")
+    model_arg(sw)
+    sw.add_argument("--spec", required=True, help="sweep spec YAML (axes, velocities, schedule; "
+                                                  "see sweeps/paper_weights.yaml)")
+    sw.add_argument("--out", required=True, help="output directory: results.csv (one row per cell and "
+                                                 "velocity), timings.csv, spec.json; rerun to resume")
+    sw.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 "
+                                        "(default: an embedded LocalCluster on this machine)")
+    sw.add_argument("--workers", type=int, help="worker processes of the embedded cluster (default: cores)")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=cmd_sweep)
+
+    sr = sub.add_parser("sweep-report", help="trade-off figures and a markdown summary of a sweep")
+    sr.add_argument("dir", help="sweep output directory (the --out of `walker_dp sweep`)")
+    sr.add_argument("--out", help="where to write sweep_*.png and report.md (default: DIR)")
+    sr.set_defaults(func=cmd_sweep_report)
     return p
 
 
