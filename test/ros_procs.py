@@ -110,6 +110,17 @@ class Probe:
         self.node.create_subscription(msg_type, topic, box.append, qos)
         return box
 
+    def collect_raw(self, msg_type, topic: str, qos) -> tuple:
+        """Subscribe without deserialising; returns (list that gets the bytes, subscription).
+
+        For 1 kHz topics: destroy the subscription (``node.destroy_subscription``)
+        once enough has arrived, so that it does not crowd out the probe's
+        other subscriptions for the rest of the test.
+        """
+        box: list = []
+        sub = self.node.create_subscription(msg_type, topic, box.append, qos, raw=True)
+        return box, sub
+
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
@@ -169,3 +180,15 @@ def joint(msg, name: str, field: str = "position") -> float:
 
 def status_values(msg) -> dict:
     return {kv.key: kv.value for kv in msg.values}
+
+
+def raw_stamp_ns(data: bytes) -> int:
+    """header.stamp (ns) of a serialised message that starts with a std_msgs/Header."""
+    import struct
+    sec, nsec = struct.unpack_from("<iI", data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def deserialize_all(raw: list, msg_type) -> list:
+    from rclpy.serialization import deserialize_message
+    return [deserialize_message(bytes(b), msg_type) for b in raw]

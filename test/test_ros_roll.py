@@ -11,7 +11,7 @@ import math
 
 from sensor_msgs.msg import JointState
 
-from ros_procs import joint, stamp_ns
+from ros_procs import deserialize_all, raw_stamp_ns, joint, stamp_ns
 from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_proc  # noqa: F401
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
@@ -27,7 +27,8 @@ def test_roll_walker_walks_50_steps_from_a_roll_perturbation(ros, tmp_path):
     table's actions at its TOP's (pitch rate, roll, roll rate)."""
     env, probe = ros(86)
     w = Walker(probe)
-    hips = probe.collect(JointState, "hip_state", qos_profile("hip_state"))
+    # raw: deserialising 1 kHz in the probe's executor would starve its other subscriptions
+    raw_hips, hip_sub = probe.collect_raw(JointState, "hip_state", qos_profile("hip_state"))
     pol = ROLL.by_v(2.5)
     with sim_proc(env, tmp_path, "model:=roll", "real_time_factor:=0.0", "lockstep_max_factor:=5.0",
                   "command_timeout:=10.0", "initial_roll:=0.15", "initial_roll_rate:=-0.3") as sim:
@@ -35,9 +36,11 @@ def test_roll_walker_walks_50_steps_from_a_roll_perturbation(ros, tmp_path):
         with controller_proc(env, tmp_path, "model:=roll", "wait_for_subscribers:=1",
                              f"initial_speed:={pol.equilibrium['forward_speed']!r}") as ctl:
             procs = [sim, ctl]
-            probe.wait_for(lambda: len(w.tops) >= 51, 120, "50 steps", procs)
-            probe.wait_for(lambda: hips and stamp_ns(hips[-1]) > stamp_ns(w.tops[5]), 60,
+            probe.wait_for(lambda: len(w.tops) >= 6, 60, "5 steps", procs)
+            probe.wait_for(lambda: raw_hips and raw_stamp_ns(raw_hips[-1]) > stamp_ns(w.tops[5]), 60,
                            "hip_state past TOP 5", procs)
+            probe.node.destroy_subscription(hip_sub)
+            probe.wait_for(lambda: len(w.tops) >= 51, 120, "50 steps", procs)
             st = w.last_status()
             assert st["fallen"] == "false" and st["model"] == "roll", st
             assert st["commands_rejected"] == "0" and st["command_timeouts"] == "0"
@@ -62,6 +65,7 @@ def test_roll_walker_walks_50_steps_from_a_roll_perturbation(ros, tmp_path):
     # the first step places the foot to the side the walker is falling to
     assert joint(answered[0][1], "hip_roll") > 0.0
     # hip_state carries the roll entries every 1 ms; the hip moves sideways
+    hips = deserialize_all(raw_hips, JointState)
     assert list(hips[-1].name) == list(wire.ROLL_HIP_STATE_JOINTS)
     stamps = [stamp_ns(m) for m in hips]
     assert all(b - a == 1_000_000 for a, b in zip(stamps, stamps[1:]))

@@ -13,7 +13,7 @@ import math
 
 from sensor_msgs.msg import JointState
 
-from ros_procs import Proc, exe, joint, ros_env, stamp_ns
+from ros_procs import deserialize_all, raw_stamp_ns, Proc, exe, joint, ros_env, stamp_ns
 from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_proc  # noqa: F401
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
@@ -43,7 +43,8 @@ def test_torso_walker_reaches_commanded_speeds_across_processes(ros, tmp_path):
     """From standing to v = 2.5, then v = 10 (the torso leans 0.43 rad): settled within 10 steps."""
     env, probe = ros(78)
     w = Walker(probe)
-    hips = probe.collect(JointState, "hip_state", qos_profile("hip_state"))
+    # raw: deserialising 1 kHz in the probe's executor would starve its other subscriptions
+    raw_hips, hip_sub = probe.collect_raw(JointState, "hip_state", qos_profile("hip_state"))
     first, fast = TORSO.by_v(2.5), TORSO.by_v(10.0)
     # a long command timeout: lockstep then waits for every answer, however loaded the machine
     with sim_proc(env, tmp_path, "model:=torso", "real_time_factor:=0.0",
@@ -55,8 +56,9 @@ def test_torso_walker_reaches_commanded_speeds_across_processes(ros, tmp_path):
             probe.wait_for(lambda: w.cmd_vel.get_subscription_count() > 0, 30, "controller", procs)
             probe.wait_for(lambda: len(w.tops) >= 14, 60, "14 TOPs from standing", procs)
             # the 1 kHz hip_state reaches the probe later than top: wait until it is past TOP 8
-            probe.wait_for(lambda: hips and stamp_ns(hips[-1]) > stamp_ns(w.tops[8]), 60,
+            probe.wait_for(lambda: raw_hips and raw_stamp_ns(raw_hips[-1]) > stamp_ns(w.tops[8]), 60,
                            "hip_state past TOP 8", procs)
+            probe.node.destroy_subscription(hip_sub)
             assert w.rates()[0] == 0.0
             assert settled_within(w.rates(), 0, first.equilibrium["top_pitch_rate"])
             seen = len(w.tops)
@@ -68,14 +70,24 @@ def test_torso_walker_reaches_commanded_speeds_across_processes(ros, tmp_path):
             target = fast.equilibrium["top_pitch_rate"]
             assert settled_within(w.rates(), s, target), \
                 f"TOP rates {w.rates()[s:s + 14]} vs {target:.3f}"
+            probe.wait_for(lambda: json.loads(w.active[-1].data)["v"] == 10.0, 10,
+                           "active_policy v=10", procs)
             msg = json.loads(w.active[-1].data)
-            assert msg["model"] == "torso" and msg["v"] == 10.0
+            assert msg["model"] == "torso"
             assert math.isclose(msg["torso_angle"], fast.equilibrium["torso_angle"])
             st = w.last_status()
             assert st["state"] == "walking" and st["commands_rejected"] == "0"
             assert st["model"] == "torso" and "torso_target" in st
             assert sim.stop() == 0 and ctl.stop() == 0
     # every command answers its TOP with the table's actions at (pitch rate, torso angle)
+    # the last commands may still be on their way to the probe when the processes stop
+    try:
+        probe.wait_for(lambda: {stamp_ns(t) for t in w.tops[:-1]} <= {stamp_ns(c) for c in w.cmds},
+                       10, "the commands of every TOP but the last")
+    except AssertionError:
+        have = {stamp_ns(c) for c in w.cmds}
+        raise AssertionError(([i for i, t in enumerate(w.tops) if stamp_ns(t) not in have],
+                              len(w.tops), len(w.cmds), ctl.output()[-1500:]))
     cmd_of = {stamp_ns(c): c for c in w.cmds}
     answered = [(i, top, cmd_of[stamp_ns(top)]) for i, top in enumerate(w.tops)
                 if stamp_ns(top) in cmd_of]
@@ -91,6 +103,7 @@ def test_torso_walker_reaches_commanded_speeds_across_processes(ros, tmp_path):
     assert abs(joint(final, "torso_pitch") - fast.equilibrium["torso_angle"]) < 0.01
     # hip_state: the torso entry every 1 ms (the probe may lag the lockstep sim, so
     # only what it got so far is checked); the servo leans the torso to the v = 2.5 target
+    hips = deserialize_all(raw_hips, JointState)
     assert len(hips) > 1000 and list(hips[-1].name) == list(wire.TORSO_HIP_STATE_JOINTS)
     assert all(len(m.position) == len(m.velocity) == len(m.effort) == 5 for m in hips)
     stamps = [stamp_ns(m) for m in hips]
