@@ -204,17 +204,8 @@ class RollSimulator(Simulator):
                         self._fall(roll.REASONS[code], events)
                         self._finish_tick()
                         return events
-                    self.step += 1
-                    self.phase = 1
-                    self.last_step_time = self.time - self.last_top_time
-                    self.last_top_time = self.time
-                    self.last_top_rate = om
                     self.last_top_roll = (self.phi, self.rho)
-                    self.awaiting_action = True
-                    events.append(Event("top", self.time, self.step, om))
-                    if self.offset >= p.dt - 1e-15:
-                        self._finish_tick()
-                    return events
+                    return self._top_reached(om, events)
                 if y1[2] <= 0.0:
                     return self._fail(y1, h, roll.NO_TOP, events)
             if abs(y1[1]) >= roll.RUNAWAY_ROLL:

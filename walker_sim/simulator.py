@@ -425,16 +425,7 @@ class Simulator:
                         self._fall(planar.REASONS[planar.TOO_FAST], events)
                         self._finish_tick()
                         return events
-                    self.step += 1
-                    self.phase = 1
-                    self.last_step_time = self.time - self.last_top_time
-                    self.last_top_time = self.time
-                    self.last_top_rate = om
-                    self.awaiting_action = True
-                    events.append(Event("top", self.time, self.step, om))
-                    if self.offset >= p.dt - 1e-15:
-                        self._finish_tick()
-                    return events
+                    return self._top_reached(om, events)
                 if om1 <= 0.0:
                     self.theta, self.omega = th1, om1
                     self.offset += h
@@ -448,6 +439,19 @@ class Simulator:
                 continue
             self._finish_tick()
             return events
+
+    def _top_reached(self, pitch_rate: float, events: list) -> list:
+        """Bookkeeping of a TOP reached inside the tick (the state is already at it)."""
+        self.step += 1
+        self.phase = 1
+        self.last_step_time = self.time - self.last_top_time
+        self.last_top_time = self.time
+        self.last_top_rate = pitch_rate
+        self.awaiting_action = True
+        events.append(Event("top", self.time, self.step, pitch_rate))
+        if self.offset >= self.params.dt - 1e-15:
+            self._finish_tick()
+        return events
 
     def _finish_tick(self) -> None:
         self.ticks += 1

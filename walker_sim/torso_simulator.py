@@ -166,17 +166,8 @@ class TorsoSimulator(Simulator):
                         self._fall(torso.REASONS[torso.TOO_FAST], events)
                         self._finish_tick()
                         return events
-                    self.step += 1
-                    self.phase = 1
-                    self.last_step_time = self.time - self.last_top_time
-                    self.last_top_time = self.time
-                    self.last_top_rate = om
                     self.last_top_torso = (self.psi, self.nu)
-                    self.awaiting_action = True
-                    events.append(Event("top", self.time, self.step, om))
-                    if self.offset >= p.dt - 1e-15:
-                        self._finish_tick()
-                    return events
+                    return self._top_reached(om, events)
                 if y1[2] <= 0.0:
                     self._set(y1)
                     self.offset += h
