@@ -453,28 +453,24 @@ def perturbed_step_map(pitch_rate, step_angle, ankle_torque, params: PlanarParam
     tau = np.clip(np.where(valid, tau, 0.0), -tmax, tmax)
     dh = np.where(valid, dh, 0.0)
     J = np.where(valid, J, 0.0)
-    I = m * l * l
-    mgl = m * p.gravity * l
+    # the planar model's energy integral, with the (possibly scaled, per-element) mass and length
+    pa = dataclasses.replace(p, mass=m, leg_length=l)
 
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         c = clearance(phi, l)
         reason[valid & (dh >= c)] = TRIPPED
         reason[valid & (dh <= -c)] = MISSED_FOOTHOLD
         reach = reason == planar.OK
-        th_td = np.where(reach, 0.5 * phi - np.arcsin(np.where(reach, dh / (2.0 * l * np.sin(0.5 * phi)), 0.0)),
-                         0.5 * phi)
-        th_td = np.where(dh == 0.0, 0.5 * phi, th_td)
+        th_td = np.where(reach, touchdown_angle(phi, dh, l), 0.5 * phi)
 
         def e(wa2, a, th):  # omega^2 at th, starting from omega^2 = wa2 at a
-            return wa2 + (2.0 / I) * (mgl * (np.cos(a) - np.cos(th)) + tau * (th - a))
+            return wa2 + planar.speed_squared(0.0, tau, th, pa) - planar.speed_squared(0.0, tau, a, pa)
 
-        def emin(wa2, lo, hi):
-            star = -np.arcsin(np.clip(tau / mgl, -1.0, 1.0))
-            inside = (star > lo) & (star < hi)
-            return np.minimum(np.minimum(wa2, e(wa2, lo, hi)), np.where(inside, e(wa2, lo, star), np.inf))
+        def emin(wa2, lo, hi):  # min of omega^2 over [lo, hi], omega^2 = wa2 at lo
+            return wa2 - planar.speed_squared(0.0, tau, lo, pa) + planar._min_speed_squared(0.0, tau, lo, hi, pa)
 
         def stalls(wa, lo, hi):  # omega reaches 0 on [lo, hi] starting with omega = wa >= 0 at lo
-            acc = mgl * np.sin(lo) + tau
+            acc = m * p.gravity * l * np.sin(lo) + tau
             return np.where(wa == 0.0, acc <= 0.0, emin(wa * wa, lo, hi) <= 0.0) | (wa < 0.0)
 
         # phase 1: 0 -> theta_p (push) -> theta_td
