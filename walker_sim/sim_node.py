@@ -663,7 +663,7 @@ class SimNode(Node):
                         f"fall at step {ev.step}, sim time {self.sim_time_ns * 1e-9:.3f} s: "
                         f"{ev.reason}; stepping stops until ~/reset")
                     self._set_state("fallen")
-            applied = getattr(sim, "pushes_applied", ())
+            applied = sim.pushes_applied
             while self._pushes < len(applied):
                 t, impulse, d_rate = applied[self._pushes]
                 self._pushes += 1

@@ -110,6 +110,7 @@ class Simulator:
         self.low_level = None        # callable (theta, omega) -> ankle torque, run every tick in 'stand'
         self._pending_law = None
         self.foot_z = 0.0            # m, stance foot height (terrain)
+        self._td_key = self._td = None  # cached touchdown angle of the current step (terrain)
         self._pushes = []            # scheduled: dicts with impulse, at_time or (at_phase, step)
         self.pushes_applied = []     # (time s, impulse N s, pitch-rate change rad/s), in order
 
@@ -278,8 +279,12 @@ class Simulator:
         """Stance angle of touchdown for the current step angle and foothold (None if unreachable)."""
         if self.terrain is None:
             return 0.5 * self.step_angle
-        th, reason = pert.touchdown_angle_scalar(self.step_angle, self._height_change(), self.params.leg_length)
-        return None if reason else th
+        key = (self.step, self.step_angle)      # fixed for a step: computed once, not every tick
+        if key != self._td_key:
+            th, reason = pert.touchdown_angle_scalar(self.step_angle, self._height_change(),
+                                                     self.params.leg_length)
+            self._td_key, self._td = key, (None if reason else th)
+        return self._td
 
     def _due_push(self, h: float, target):
         """(index, s) of the first scheduled push inside the next ``h`` s of walking, or (None, h)."""
