@@ -387,37 +387,40 @@ class Run:
 
 
 def _step_time_predictor(sim_model: str, leg_length: float):
-    """``f(step) -> step time (s) or None if it falls``: the model's step map for a commanded Step."""
+    """``f(step) -> step time (s) or None if it falls``: the model's step map for a commanded Step.
+
+    Planar: the closed-form step map.  Torso and roll: one scalar step of the
+    model's 1 ms simulator (their vectorised step maps cost ~0.1 s a call).
+    """
+    if sim_model == "planar":
+        from walker_sim.models.planar import PlanarParams, step_map
+        pp = PlanarParams(leg_length=leg_length)
+
+        def planar_time(st):
+            r = step_map(st.pitch_rate, st.step_angle, st.ankle_torque, pp)
+            return None if r.fell[()] else float(r.step_time)
+        return planar_time
     if sim_model == "torso":
-        # one scalar step of the 1 ms simulator (the vectorised step map costs ~0.1 s a call)
-        from walker_sim.models.torso import TorsoParams
-        from walker_sim.torso_simulator import TorsoSimulator
-        tp = TorsoParams(leg_length=leg_length)
+        from walker_sim.models.torso import TorsoParams as Params
+        from walker_sim.torso_simulator import TorsoSimulator as Sim
 
-        def torso_time(st):
-            sim = TorsoSimulator(tp, st.pitch_rate, st.torso_angle, st.torso_rate or 0.0)
-            sim.set_action(st.step_angle, st.ankle_torque, st.torso_target)
-            ev = sim.run_to_top(tp.max_step_time)
-            return ev.time if ev is not None and ev.kind == "top" else None
-        return torso_time
-    if sim_model == "roll":
-        from walker_sim.models.roll import RollParams
-        from walker_sim.roll_simulator import RollSimulator
-        rp = RollParams(leg_length=leg_length)
+        def extra(st):   # (state beyond the pitch rate at the TOP, action beyond phi and tau)
+            return (st.torso_angle, st.torso_rate or 0.0), st.torso_target
+    else:
+        from walker_sim.models.roll import RollParams as Params
+        from walker_sim.roll_simulator import RollSimulator as Sim
 
-        def roll_time(st):
-            sim = RollSimulator(rp, st.pitch_rate, st.roll, st.roll_rate)
-            sim.set_action(st.step_angle, st.ankle_torque, st.step_roll)
-            ev = sim.run_to_top(rp.max_step_time)
-            return ev.time if ev is not None and ev.kind == "top" else None
-        return roll_time
-    from walker_sim.models.planar import PlanarParams, step_map
-    pp = PlanarParams(leg_length=leg_length)
+        def extra(st):
+            return (st.roll, st.roll_rate), st.step_roll
+    params = Params(leg_length=leg_length)
 
-    def planar_time(st):
-        r = step_map(st.pitch_rate, st.step_angle, st.ankle_torque, pp)
-        return None if r.fell[()] else float(r.step_time)
-    return planar_time
+    def sim_time(st):
+        state, action = extra(st)
+        sim = Sim(params, st.pitch_rate, *state)
+        sim.set_action(st.step_angle, st.ankle_torque, action)
+        ev = sim.run_to_top(params.max_step_time)
+        return ev.time if ev is not None and ev.kind == "top" else None
+    return sim_time
 
 
 def build_parser() -> argparse.ArgumentParser:
