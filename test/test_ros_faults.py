@@ -92,6 +92,7 @@ def test_cmd_vel_burst_at_10_khz(ros, tmp_path):
         procs = [sim, ctl]
         probe.wait_for(lambda: w.cmd_vel.get_subscription_count() > 0 and len(w.tops) >= 3, 60,
                        "walking", procs)
+        n0 = len(w.tops)
         m = Twist()
         t0 = time.monotonic()
         for i in range(10_000):
@@ -103,9 +104,16 @@ def test_cmd_vel_burst_at_10_khz(ros, tmp_path):
         w.cmd_vel.publish(m)
         probe.wait_for(lambda: w.active and json.loads(w.active[-1].data)["v"] == target.v, 30,
                        "the last command's policy", procs)
-        seen = len(w.tops)
-        probe.wait_for(lambda: len(w.tops) >= seen + 12, 60, "12 more TOPs", procs)
-        assert settled_within(w.rates(), seen, target.equilibrium["top_pitch_rate"])
+        # The switch TOP is the first one answered with the target's actions.  Counting
+        # TOPs when active_policy arrives is not enough: the probe did not spin during
+        # the burst, and takes the queued TOPs one per wait, the active_policy among them.
+        probe.wait_for(lambda: switch_top(w, target, n0) is not None, 30,
+                       f"the switch to v={target.v}", procs)
+        s = switch_top(w, target, n0)
+        probe.wait_for(lambda: len(w.tops) >= s + 14, 60, "14 TOPs after the switch", procs)
+        rates = w.rates()
+        assert settled_within(rates, s, target.equilibrium["top_pitch_rate"]), \
+            f"TOP rates from the switch at {s}: {[round(r, 3) for r in rates[s:]]}"
         assert ctl.alive() and sim.alive()
         st = w.last_status()
         assert st["fallen"] == "false" and st["commands_rejected"] == "0"

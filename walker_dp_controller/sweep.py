@@ -79,6 +79,7 @@ import math
 import os
 import threading
 import time
+import uuid
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -849,7 +850,10 @@ def run_sweep(spec: dict, out, scheduler=None, n_workers=None, progress=True, on
             client, cluster = make_client(scheduler, n_workers=n_workers or min(len(todo), os.cpu_count() or 1))
         try:
             log(dashboard_line(client, embedded=cluster is not None))
-            keys = [f"walker-sweep-{c['cell_id']}" for c in todo]
+            # A fresh token per run: cancelling an interrupted run's futures is asynchronous,
+            # and a rerun on the same client under the same keys would be cancelled with them.
+            run = uuid.uuid4().hex[:8]
+            keys = [f"walker-sweep-{c['cell_id']}-{run}" for c in todo]
             futures = client.map(evaluate_cell, todo, key=keys, pure=False)
             bar = None
             if progress:
