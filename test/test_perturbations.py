@@ -11,6 +11,7 @@ from walker_sim.models.planar import PlanarParams
 from walker_sim.perturbations import ModelMismatch, Perturbations, Push, Terrain, TopNoise
 from walker_sim.simulator import Simulator
 from walker_sim.torso_simulator import TorsoSimulator
+from walker_sim.roll_simulator import RollSimulator
 
 P = PlanarParams()
 
@@ -76,7 +77,7 @@ def test_mismatch_scales_the_simulated_walker_only():
     assert (q.gravity, q.dt, q.max_pitch_rate) == (P.gravity, P.dt, P.max_pitch_rate)
     assert pert.saturate_action(0.4, -1.0, q) == (0.4, -0.5)
     with pytest.raises(TypeError):
-        m.apply(TorsoSimulator().params)
+        m.apply(TorsoSimulator())           # parameters, not a simulator
 
 
 def test_perturbations_round_trip_through_json():
@@ -301,8 +302,12 @@ def test_push_scheduling_errors_and_scope():
         sim.schedule_push(0.1)
     with pytest.raises(ValueError):
         sim.apply_push(float("inf"))
-    with pytest.raises(NotImplementedError):
-        TorsoSimulator().apply_push(0.1)
+    with pytest.raises(ValueError, match="planar"):
+        TorsoSimulator().apply_push(0.1, lateral=0.1)     # no lateral dynamics
+    with pytest.raises(ValueError, match="planar"):
+        sim.schedule_push(0.0, at_phase=0.5, lateral=0.2)
+    with pytest.raises(ValueError):
+        RollSimulator().schedule_push(0.0, at_phase=0.5, lateral=float("nan"))
     with pytest.raises(ValueError):
         Simulator(P, 1.0, terrain=[0.0, 0.1])
 
@@ -326,3 +331,110 @@ def test_make_simulator_applies_the_whole_bundle():
     ev = sim.run_to_top()
     r = pert.perturbed_step_map(1.0, 0.5, 0.3, P, 0.01, 0.2, 0.5, mass=1.3)
     assert ev.pitch_rate == pytest.approx(float(r.next_pitch_rate), abs=1e-9)
+
+
+# --- pushes on the walker with a torso and the walker with roll -----------------
+
+def _torso_at_equilibrium(v=2.5):
+    from walker_dp_controller.paths import default_policy_dir
+    from walker_dp_controller.policy import PolicyLibrary
+    pol = PolicyLibrary.load(default_policy_dir("torso")).by_v(v)
+    w0, psi0 = pol.equilibrium["top_pitch_rate"], pol.equilibrium["torso_top_angle"]
+    a = pol.lookup((w0, psi0))
+    return w0, psi0, (float(a["step_angle"]), float(a["ankle_torque"]), float(a["torso_target"]))
+
+
+def test_torso_push_at_top_is_the_step_map_from_the_pushed_state():
+    """A push at phase 0 on the 1 ms TorsoSimulator lands on the vectorised map's next TOP
+    started from (omega + d omega, psi, d nu): one model for the sim and the robustness loop."""
+    from walker_sim.models import torso
+    w0, psi0, act = _torso_at_equilibrium()
+    for J in (0.2, -0.15):
+        sim = TorsoSimulator(initial_pitch_rate=w0, initial_torso_angle=psi0)
+        sim.set_action(*act)
+        sim.schedule_push(J, at_phase=0.0)
+        ev = sim.run_to_top()
+        d_omega, d_nu = torso.push_velocity_change(0.0, psi0, J)
+        r = torso.step_map(w0 + d_omega, psi0, *act, torso_rate=d_nu)
+        assert ev.kind == "top" and sim.pushes_applied[0][:3] == (0.0, J, pytest.approx(float(d_omega)))
+        assert ev.pitch_rate == pytest.approx(float(r.next_pitch_rate), abs=1e-6)
+        assert sim.psi == pytest.approx(float(r.next_torso_angle), abs=1e-6)
+        assert sim.nu == pytest.approx(float(r.next_torso_rate), abs=1e-6)
+
+
+def test_torso_push_changes_the_momentum_about_the_foot_by_l_cos_theta_j_and_not_the_torsos():
+    from walker_sim.models import torso
+    from walker_sim.models.torso import TorsoParams
+    p = TorsoParams()
+    th, psi, om, nu, J = 0.17, 0.3, 0.9, -0.2, 0.35
+    d_omega, d_nu = torso.push_velocity_change(th, psi, J, p)
+    dL = (torso.angular_momentum_about_foot(th, psi, om + d_omega, nu + d_nu, p)
+          - torso.angular_momentum_about_foot(th, psi, om, nu, p))
+    dLt = (torso.torso_momentum_about_hip(th, psi, om + d_omega, nu + d_nu, p)
+           - torso.torso_momentum_about_hip(th, psi, om, nu, p))
+    assert dL == pytest.approx(p.leg_length * math.cos(th) * J, rel=1e-12)
+    assert abs(dLt) < 1e-12 and d_nu < 0.0          # the torso lags: it tips back
+    # without torso inertia it is the planar walker's J cos(theta) / (m l)
+    flat = TorsoParams(torso_mass=0.0)
+    assert torso.push_velocity_change(th, psi, J, flat)[0] == pytest.approx(J * math.cos(th) / 0.5)
+
+
+def test_torso_mid_stance_push_fires_at_its_phase_and_slows_the_walker():
+    w0, psi0, act = _torso_at_equilibrium()
+    base = TorsoSimulator(initial_pitch_rate=w0, initial_torso_angle=psi0)
+    base.set_action(*act)
+    nominal = base.run_to_top().pitch_rate
+    sim = TorsoSimulator(initial_pitch_rate=w0, initial_torso_angle=psi0)
+    sim.set_action(*act)
+    sim.schedule_push(-0.2, at_phase=0.5)
+    ev = sim.run_to_top()
+    (t, J, d, lat, d_roll), = sim.pushes_applied
+    # applied when theta reached half of phi/2, inside a tick (not on the 1 ms grid)
+    assert ev.kind == "top" and J == -0.2 and d < 0.0 and lat == 0.0 and d_roll == 0.0
+    assert t % 0.001 > 1e-9 and ev.pitch_rate < nominal - 0.1
+
+
+def test_roll_lateral_push_at_top_is_the_step_map_from_the_pushed_state():
+    from walker_dp_controller.paths import default_policy_dir
+    from walker_dp_controller.policy import PolicyLibrary
+    from walker_sim.models import roll
+    pol = PolicyLibrary.load(default_policy_dir("roll")).by_v(2.0)
+    w = pol.equilibrium["top_pitch_rate"]
+    a = pol.lookup((w, 0.0, 0.0))
+    act = (float(a["step_angle"]), float(a["ankle_torque"]), float(a["step_roll"]))
+    for Jx, Jy in ((0.0, 0.1), (0.05, -0.08)):
+        sim = RollSimulator(initial_pitch_rate=w)
+        sim.set_action(*act)
+        sim.schedule_push(Jx, at_phase=0.0, lateral=Jy)
+        ev = sim.run_to_top()
+        d_omega, d_rho = roll.push_velocity_change(0.0, 0.0, Jx, Jy)
+        assert sim.pushes_applied[0][1:] == (Jx, pytest.approx(float(d_omega)), Jy, pytest.approx(float(d_rho)))
+        r = roll.step_map(w + d_omega, 0.0, d_rho, act[0], act[2], act[1])
+        assert ev.kind == "top" and ev.pitch_rate == pytest.approx(float(r.next_pitch_rate), abs=1e-6)
+        assert sim.last_top_roll[0] == pytest.approx(float(r.next_roll), abs=1e-6)
+        assert sim.last_top_roll[1] == pytest.approx(float(r.next_roll_rate), abs=1e-6)
+
+
+def test_roll_push_changes_the_hip_velocity_by_the_impulse_across_the_leg():
+    from walker_sim.models import roll
+    from walker_sim.models.roll import RollParams
+    p = RollParams(mass=2.0, leg_length=0.8)
+    th, ph, Jx, Jy = 0.21, -0.12, 0.3, 0.25
+    d_omega, d_rho = roll.push_velocity_change(th, ph, Jx, Jy, p)
+    dv = roll.hip_velocity(th, ph, d_omega, d_rho, p)
+    e = roll.leg_vector(th, ph)
+    J = np.array([Jx, Jy, 0.0])
+    assert np.allclose(dv, (J - (J @ e) * e) / p.mass, atol=1e-12)
+
+
+def test_model_mismatch_scales_every_walkers_parameters():
+    from walker_sim.models.roll import RollParams
+    from walker_sim.models.torso import TorsoParams
+    m = ModelMismatch(1.5, 0.9, 0.5)
+    t = m.apply(TorsoParams())
+    assert (t.hip_mass, t.torso_mass, t.leg_length, t.max_ankle_torque) == (0.75, 0.75, 0.9, 0.5)
+    assert t.torso_length == TorsoParams().torso_length
+    r = m.apply(RollParams())
+    assert (r.mass, r.leg_length, r.max_ankle_torque) == (1.5, 0.9, 0.5)
+    with pytest.raises(TypeError):
+        m.apply({"mass": 1.0})

@@ -1,6 +1,6 @@
 """Perturbations on the running sim node: pushes, terrain, model mismatch, TOP noise.
 
-Real processes over DDS (ROS_DOMAIN_IDs 83-85 belong to this file), lockstep,
+Real processes over DDS (ROS_DOMAIN_IDs 83-85, 88 and 89 belong to this file), lockstep,
 watched from a probe node in this process; the bag is read back with rosbags.
 """
 from __future__ import annotations
@@ -20,6 +20,12 @@ from walker_sim.sim_node import qos_profile
 
 def events(box) -> list:
     return [json.loads(m.data) for m in box]
+
+
+def first_top_after(w, push):
+    """Index of the first TOP after the push (None until it has arrived)."""
+    return next((i for i, t in enumerate(w.tops)
+                 if t.header.stamp.sec * 10**9 + t.header.stamp.nanosec > push["time_ns"]), None)
 
 
 def test_push_is_applied_recorded_and_recovered(ros, tmp_path):
@@ -120,10 +126,98 @@ def test_terrain_noise_and_mismatch_are_seeded_and_reproducible(ros, tmp_path):
     assert all(math.isfinite(r) for r in rates1)
 
 
-def test_perturbations_are_planar_only(tmp_path):
-    """A perturbation parameter with model:=torso: the sim refuses to start and says why."""
+def test_terrain_is_planar_only(tmp_path):
+    """terrain_amplitude with model:=torso or roll: the sim refuses to start and says why."""
     from ros_procs import ros_env
-    with Proc([exe("walker_sim"), "--ros-args", "-p", "model:=torso", "-p", "terrain_amplitude:=0.01"],
-              ros_env(83, tmp_path), tmp_path / "sim.log") as sim:
-        assert sim.wait_exit(30) == 2
-    assert "cannot start" in sim.output() and "planar walker only" in sim.output()
+    for model in ("torso", "roll"):
+        with Proc([exe("walker_sim"), "--ros-args", "-p", f"model:={model}", "-p",
+                   "terrain_amplitude:=0.01"], ros_env(83, tmp_path), tmp_path / f"{model}.log") as sim:
+            assert sim.wait_exit(30) == 2
+        assert "cannot start" in sim.output() and "planar walker only" in sim.output()
+        assert "flat ground" in sim.output()
+
+
+def test_torso_walker_push_noise_and_mismatch(ros, tmp_path):
+    """model:=torso, 15 % heavier, TOP noise, pushes at mid-stance: a forward push speeds the walker
+    up by the mass matrix's share, the torso policy brings it back, and nothing falls."""
+    from walker_sim.models import torso
+    env, probe = ros(88)
+    w = Walker(probe)
+    pert = probe.collect(String, "perturbations", qos_profile("perturbations"))
+    push_pub = probe.node.create_publisher(Vector3Stamped, "push", qos_profile("push"))
+    from walker_dp_controller.paths import default_policy_dir
+    from walker_dp_controller.policy import PolicyLibrary
+    pol = PolicyLibrary.load(default_policy_dir("torso")).by_v(2.5)
+    target = pol.equilibrium["top_pitch_rate"]
+    with sim_proc(env, tmp_path, "model:=torso", "real_time_factor:=0.0", "lockstep_max_factor:=5.0",
+                  "seed:=3", "top_noise:=0.005", "mass_scale:=1.15", "push_phase:=0.5") as sim, \
+            controller_proc(env, tmp_path, "model:=torso", "wait_for_subscribers:=1",
+                            f"initial_speed:={pol.equilibrium['forward_speed']!r}") as ctl:
+        procs = [sim, ctl]
+        probe.wait_for(lambda: len(w.tops) >= 15 and push_pub.get_subscription_count() > 0, 60,
+                       "walking, and the sim subscribed to push", procs)
+        config = events(pert)[0]
+        assert config["model"] == "torso" and config["mismatch"]["mass_scale"] == 1.15
+        assert config["noise"]["sigma"] == 0.005
+        bad = Vector3Stamped()
+        bad.vector.x, bad.vector.y = 0.1, 0.1            # lateral: the torso walker is planar
+        push_pub.publish(bad)
+        w.wait_status(lambda s: int(s["commands_rejected"]) >= 1, "the lateral push refused", procs)
+        assert "y right" not in w.last_status()["last_rejection"]
+        assert "push ignored" in w.last_status()["last_rejection"]
+        msg = Vector3Stamped()
+        msg.vector.x = 0.15
+        push_pub.publish(msg)
+        probe.wait_for(lambda: any(e["kind"] == "push" for e in events(pert)), 20, "the push", procs)
+        push = next(e for e in events(pert) if e["kind"] == "push")
+        assert push["impulse"] == 0.15 and "lateral" not in push
+        # more than the planar walker's J cos(theta) / (m l) = 0.13: the torso tips back
+        d_top = float(torso.push_velocity_change(0.0, pol.equilibrium["torso_top_angle"], 0.15)[0])
+        assert 0.5 * d_top < push["pitch_rate_change"] <= d_top * 1.01
+        after = probe.wait_for(lambda: first_top_after(w, push), 20, "a TOP after the push", procs)
+        probe.wait_for(lambda: len(w.tops) >= after + 20, 60, "20 TOPs after the push", procs)
+        assert w.rates()[after] - w.rates()[after - 1] > 0.05    # the push sped the walker up
+        tail = w.rates()[after + 12:after + 20]
+        assert all(abs(r - target) < 0.06 for r in tail), (tail, target)   # back, within the noise
+        st = w.last_status()
+        assert st["fallen"] == "false" and st["pushes_applied"] == "1", st
+        assert sim.stop() == 0 and ctl.stop() == 0
+
+
+def test_roll_walker_recovers_from_a_lateral_push(ros, tmp_path):
+    """model:=roll walking at v = 2.5: a 0.1 N s push to the right at the TOP instant changes the
+    roll rate by J / (m l), announced on perturbations; the policy places the feet to bring the
+    roll back to upright without a fall."""
+    from sensor_msgs.msg import JointState  # noqa: F401
+    from ros_procs import joint
+    env, probe = ros(89)
+    w = Walker(probe)
+    pert = probe.collect(String, "perturbations", qos_profile("perturbations"))
+    push_pub = probe.node.create_publisher(Vector3Stamped, "push", qos_profile("push"))
+    from walker_dp_controller.paths import default_policy_dir
+    from walker_dp_controller.policy import PolicyLibrary
+    pol = PolicyLibrary.load(default_policy_dir("roll")).by_v(2.5)
+    with sim_proc(env, tmp_path, "model:=roll", "real_time_factor:=0.0", "lockstep_max_factor:=5.0",
+                  "command_timeout:=10.0", "push_phase:=0.0") as sim, \
+            controller_proc(env, tmp_path, "model:=roll", "wait_for_subscribers:=1",
+                            f"initial_speed:={pol.equilibrium['forward_speed']!r}") as ctl:
+        procs = [sim, ctl]
+        probe.wait_for(lambda: len(w.tops) >= 12 and push_pub.get_subscription_count() > 0, 60,
+                       "walking, and the sim subscribed to push", procs)
+        msg = Vector3Stamped()
+        msg.vector.y = 0.1
+        push_pub.publish(msg)
+        probe.wait_for(lambda: any(e["kind"] == "push" for e in events(pert)), 20, "the push", procs)
+        push = next(e for e in events(pert) if e["kind"] == "push")
+        assert push["impulse"] == 0.0 and push["lateral"] == 0.1
+        assert push["pitch_rate_change"] == 0.0 and math.isclose(push["roll_rate_change"], 0.1)
+        after = probe.wait_for(lambda: first_top_after(w, push), 20, "a TOP after the push", procs)
+        probe.wait_for(lambda: len(w.tops) >= after + 30, 90, "30 TOPs after the push", procs)
+        rolls = [joint(t, "stance_roll") for t in w.tops]
+        rates = [joint(t, "stance_roll", "velocity") for t in w.tops]
+        assert abs(rolls[after]) > 0.02 or abs(rates[after]) > 0.05      # the push moved it
+        assert all(abs(r) < 0.02 and abs(rr) < 0.05 for r, rr in
+                   zip(rolls[after + 20:after + 30], rates[after + 20:after + 30]))
+        st = w.last_status()
+        assert st["fallen"] == "false" and st["pushes_applied"] == "1", st
+        assert sim.stop() == 0 and ctl.stop() == 0

@@ -261,11 +261,18 @@ class ModelMismatch:
     def is_nominal(self) -> bool:
         return self.mass_scale == self.leg_length_scale == self.torque_limit_scale == 1.0
 
-    def apply(self, params: PlanarParams) -> PlanarParams:
-        """The simulated walker's parameters: mass, leg length and ankle-torque limit scaled."""
-        if not isinstance(params, PlanarParams):
-            raise TypeError("ModelMismatch applies to PlanarParams (the planar walker) only")
-        return dataclasses.replace(params, mass=params.mass * self.mass_scale,
+    def apply(self, params):
+        """The simulated walker's parameters: masses, leg length and ankle-torque limit scaled.
+
+        Takes the parameters of any of the three walkers: ``PlanarParams`` and
+        ``RollParams`` (``mass``), ``TorsoParams`` (``hip_mass`` and
+        ``torso_mass`` both scaled, so their ratio and the torso length stay
+        nominal).
+        """
+        if not dataclasses.is_dataclass(params) or not hasattr(params, "max_ankle_torque"):
+            raise TypeError(f"ModelMismatch applies to walker parameters, got {type(params).__name__}")
+        masses = [n for n in ("mass", "hip_mass", "torso_mass") if hasattr(params, n)]
+        return dataclasses.replace(params, **{n: getattr(params, n) * self.mass_scale for n in masses},
                                    leg_length=params.leg_length * self.leg_length_scale,
                                    max_ankle_torque=params.max_ankle_torque * self.torque_limit_scale)
 

@@ -47,6 +47,8 @@ class RollHipState(HipState):
 class RollSimulator(Simulator):
     """1 ms hybrid simulator of the 3D compass gait with roll."""
 
+    lateral_pushes = True
+
     def __init__(self, params: RollParams = RollParams(), initial_pitch_rate: float = 0.0,
                  initial_roll: float = 0.0, initial_roll_rate: float = 0.0):
         self.params = params
@@ -96,6 +98,20 @@ class RollSimulator(Simulator):
                             self.foot_x, stance_roll=ph, stance_roll_rate=rh,
                             hip_roll=float(roll.swing_hip_roll(th, self.step_angle, self.step_roll)),
                             hip_y=self.foot_y + l * ct * sp, hip_vy=vy, foot_y=self.foot_y)
+
+    # -- perturbations --------------------------------------------------------
+    def _push_state(self, impulse: float, lateral: float) -> tuple:
+        d_omega, d_rho = roll.push_velocity_change(self.theta, self.phi, impulse, lateral, self.params)
+        self.omega += float(d_omega)
+        self.rho += float(d_rho)
+        return float(d_omega), float(d_rho)
+
+    def _theta_after(self, h: float) -> float:
+        return self._rk4r((self.theta, self.phi, self.omega, self.rho), h)[0]
+
+    def _time_to_theta(self, h: float, target: float) -> float:
+        return self._cross((self.theta, self.phi, self.omega, self.rho), h,
+                           lambda z: z[0] - target, lambda z: z[2])[0]
 
     # -- integration ----------------------------------------------------------
     def _acc(self, th, ph, om, rh):
@@ -168,7 +184,7 @@ class RollSimulator(Simulator):
             return events
         p = self.params
         if (self.phase == 1 and self.theta == 0.0 and self.omega == 0.0 and self.phi == 0.0
-                and self.rho == 0.0 and self.ankle_torque == 0.0):
+                and self.rho == 0.0 and self.ankle_torque == 0.0 and not self._pushes):
             self._finish_tick()   # balanced upright at TOP with no torque: nothing moves
             return events
         while True:
@@ -176,6 +192,14 @@ class RollSimulator(Simulator):
             if h <= 1e-15:
                 self._finish_tick()
                 return events
+            fire = None
+            if self._pushes:
+                fire, h_push = self._due_push(h, 0.5 * self.step_angle if self.phase == 1 else None)
+                if fire is not None:
+                    if h_push <= 0.0:
+                        self._fire(fire)
+                        continue
+                    h = h_push
             y = (self.theta, self.phi, self.omega, self.rho)
             if self.phase == 1 and self.theta == 0.0 and self._guard(y) <= 0.0:
                 return self._fail(y, h, roll.NO_TOUCHDOWN, events)   # the swing foot would scuff
@@ -211,6 +235,10 @@ class RollSimulator(Simulator):
             if abs(y1[1]) >= roll.RUNAWAY_ROLL:
                 return self._fail(y1, h, roll.FELL_SIDEWAYS, events)
             self._set(y1)
+            if fire is not None:
+                self.offset += h
+                self._fire(fire)
+                continue
             self._finish_tick()
             return events
 

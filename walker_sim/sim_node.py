@@ -122,7 +122,7 @@ class SimNode(Node):
         self._declare(p)
         g = self.get_parameter
         self.perturbations = self._read_perturbations()
-        if simulator is None and self.model == "planar":
+        if simulator is None:
             p = self.perturbations.sim_params(p)      # model mismatch: the simulated walker
         self._rtf = g("real_time_factor").value
         self._lockstep_max = g("lockstep_max_factor").value
@@ -228,7 +228,7 @@ class SimNode(Node):
             description="publish nothing until this many other nodes each subscribe to every "
                         "topic the sim publishes (1: a recorder), so that they get every message",
             integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
-        # perturbations (planar walker): all read-only, recorded on `perturbations`
+        # perturbations: all read-only, recorded on `perturbations` (terrain: planar walker only)
         self.declare_parameter("seed", 0, ParameterDescriptor(
             type=ParameterType.PARAMETER_INTEGER, read_only=True,
             description="seed of the random terrain and of the TOP noise (independent streams)",
@@ -236,11 +236,13 @@ class SimNode(Node):
         for name, (default, desc) in {
             "terrain_amplitude": _double(
                 "m: seeded random terrain, each step's foothold height change uniform in "
-                "[-a, a]; 0 = flat ground (the paper)", 0.0, 0.0, 0.2, read_only=True),
+                "[-a, a]; 0 = flat ground (the paper); model planar only", 0.0, 0.0, 0.2,
+                read_only=True),
             "top_noise": _double("rad/s: std of the seeded Gaussian noise added to the TOP pitch "
                                  "rate published on top (what the controller sees)",
                                  0.0, 0.0, 1.0, read_only=True),
-            "mass_scale": _double("simulated mass / nominal (the controller keeps its tables)",
+            "mass_scale": _double("simulated mass / nominal, hip and torso masses alike (the "
+                                  "controller keeps its tables)",
                                   1.0, 0.1, 10.0, read_only=True),
             "leg_length_scale": _double("simulated leg length / nominal", 1.0, 0.5, 2.0,
                                         read_only=True),
@@ -266,12 +268,9 @@ class SimNode(Node):
                    "leg_length_scale": 1.0, "torque_limit_scale": 1.0}
         if self.model != "roll" and (g("initial_roll").value or g("initial_roll_rate").value):
             raise ConfigError("initial_roll and initial_roll_rate are for model roll only")
-        if self.model != "planar":
-            changed = [n for n, v in values.items() if v != nominal[n]]
-            if changed or g("push_phase").value != -1.0:
-                raise ConfigError(f"perturbations ({', '.join(changed) or 'push_phase'}) are "
-                                  f"implemented for the planar walker only")
-            return pert.Perturbations(int(g("seed").value))
+        if self.model != "planar" and values["terrain_amplitude"] != nominal["terrain_amplitude"]:
+            raise ConfigError(f"terrain_amplitude is implemented for the planar walker only: the "
+                              f"{self.model} model's touchdown guard assumes flat ground")
         try:
             mismatch = pert.ModelMismatch(values["mass_scale"], values["leg_length_scale"],
                                           max(values["torque_limit_scale"], 1e-9))
@@ -400,9 +399,9 @@ class SimNode(Node):
             return self._reject("stand step_command ignored: no stand_law received yet")
         action = (cmd.step_angle, cmd.ankle_torque) + ((cmd.torso_pitch,) if self._torso else ()) \
             + ((cmd.lateral_step_angle,) if self._roll else ())
-        if self.model == "planar" and not self.perturbations.mismatch.is_nominal:
+        if not self.perturbations.mismatch.is_nominal:
             # the simulated ankle saturates at its (scaled) limit instead of refusing
-            action = pert.saturate_action(cmd.step_angle, cmd.ankle_torque, sim.params)
+            action = pert.saturate_action(cmd.step_angle, cmd.ankle_torque, sim.params) + action[2:]
         try:
             if cmd.stand:
                 sim.request_stop(cmd.step_angle, cmd.ankle_torque, self._stand_law)
@@ -422,27 +421,30 @@ class SimNode(Node):
         self._cond.notify_all()
 
     def _on_push(self, msg: Vector3Stamped) -> None:
-        """A horizontal impulse on the hip: x N s (+ forward); stamp = sim time to apply, 0 = soon."""
+        """A horizontal impulse on the hip: x N s (+ forward), y N s (+ right; model roll only);
+        stamp = sim time to apply, 0 = soon."""
         v = msg.vector
         stamp_ns = ros_msgs.join_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
         with self._cond:
-            if self.model != "planar":
-                return self._reject("push ignored: pushes are implemented for the planar walker only")
-            if not all(math.isfinite(c) for c in (v.x, v.y, v.z)) or v.y != 0.0 or v.z != 0.0:
-                return self._reject(f"push ignored: vector must be finite with y = z = 0 "
-                                    f"(x = impulse N s), got ({v.x}, {v.y}, {v.z})")
-            if abs(v.x) > PUSH_LIMIT:
-                return self._reject(f"push ignored: |impulse| {v.x} N s is above {PUSH_LIMIT} N s")
+            lateral = self.sim.lateral_pushes
+            if not all(math.isfinite(c) for c in (v.x, v.y, v.z)) or v.z != 0.0 or \
+                    (v.y != 0.0 and not lateral):
+                want = "z = 0 (x forward, y right, N s)" if lateral else "y = z = 0 (x = impulse N s)"
+                return self._reject(f"push ignored: vector must be finite with {want}, "
+                                    f"got ({v.x}, {v.y}, {v.z})")
+            if math.hypot(v.x, v.y) > PUSH_LIMIT:
+                return self._reject(f"push ignored: |impulse| {math.hypot(v.x, v.y):g} N s is above "
+                                    f"{PUSH_LIMIT} N s")
             if self.sim.fallen:
                 return self._reject("push ignored: the walker has fallen; call ~/reset")
             try:
                 if stamp_ns:
                     at = (stamp_ns - self._base_ns) * 1e-9
-                    self.sim.schedule_push(v.x, at_time=max(at, self.sim.time))
+                    self.sim.schedule_push(v.x, at_time=max(at, self.sim.time), lateral=v.y)
                 elif self._push_phase >= 0.0:
-                    self.sim.schedule_push(v.x, at_phase=self._push_phase)
+                    self.sim.schedule_push(v.x, at_phase=self._push_phase, lateral=v.y)
                 else:
-                    self.sim.schedule_push(v.x, at_time=self.sim.time)
+                    self.sim.schedule_push(v.x, at_time=self.sim.time, lateral=v.y)
             except ValueError as e:
                 return self._reject(f"push ignored: {e}")
             self._cond.notify_all()
@@ -665,11 +667,12 @@ class SimNode(Node):
                     self._set_state("fallen")
             applied = sim.pushes_applied
             while self._pushes < len(applied):
-                t, impulse, d_rate = applied[self._pushes]
+                t, impulse, d_rate, lat, d_roll = applied[self._pushes]
                 self._pushes += 1
+                extra = {"lateral": lat, "roll_rate_change": d_roll} if sim.lateral_pushes else {}
                 self._publish_perturbations({"time_ns": self._base_ns + int(round(t * 1e9)),
                                              "impulse": impulse, "pitch_rate_change": d_rate,
-                                             "step": sim.step, "index": self._pushes})
+                                             "step": sim.step, "index": self._pushes, **extra})
                 self._status_dirty = True
             if sim.at_boundary:
                 return True

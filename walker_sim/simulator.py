@@ -18,16 +18,18 @@ Usage (what the simulator node does)::
 be applied from the TOP instant (lockstep); in real time the caller simply
 keeps advancing and the previous action stays in force until a new one is set.
 
-Perturbations (planar walker only; see :mod:`walker_sim.perturbations` and
+Perturbations (see :mod:`walker_sim.perturbations` and
 ``docs/planar_model.md``, "Terrain and pushes"), all inert when unused:
 
 * ``Simulator(params, rate, terrain=Terrain.random(0.02, seed=1))``: the
   swing foot lands on the next foothold's height; ``foot_z`` is the stance
   foot's height; a foothold out of the swing foot's reach is a fall
-  (``tripped`` or ``missed_foothold``);
+  (``tripped`` or ``missed_foothold``).  Planar walker only: the torso and
+  roll models' touchdown guards assume flat ground;
 * :meth:`Simulator.apply_push` (now) and :meth:`Simulator.schedule_push`
   (at a sim time or a phase of the step, applied at that exact instant
-  inside a tick): a horizontal impulse on the hip;
+  inside a tick): a horizontal impulse on the hip, for all three walkers
+  (lateral too for the walker with roll);
 * model mismatch: construct with ``ModelMismatch.apply(params)`` and
   saturate commands with :func:`walker_sim.perturbations.saturate_action`;
   TOP noise is the caller's (it perturbs what the controller sees).
@@ -216,32 +218,45 @@ class Simulator:
                         l * c * self.omega, -l * s * self.omega, self.foot_x, self.foot_z)
 
     # -- perturbations --------------------------------------------------------
-    def _check_planar(self):
-        if type(self).advance is not Simulator.advance:
-            raise NotImplementedError("pushes are implemented for the planar walker only "
-                                      f"({type(self).__name__} is out of scope)")
+    lateral_pushes = False   # the planar walkers have no lateral dynamics (RollSimulator: True)
 
-    def apply_push(self, impulse: float) -> float:
-        """Apply a horizontal impulse (N s, + forward) on the hip mass now.
+    def _check_lateral(self, lateral: float) -> None:
+        if not (isinstance(lateral, (int, float)) and math.isfinite(lateral)):
+            raise ValueError(f"lateral push impulse must be a finite number (N s), got {lateral!r}")
+        if lateral != 0.0 and not self.lateral_pushes:
+            raise ValueError(f"{type(self).__name__} is planar: a lateral push has no effect on it "
+                             f"(got lateral = {lateral} N s)")
+
+    def apply_push(self, impulse: float, lateral: float = 0.0) -> float:
+        """Apply a horizontal impulse (N s; ``impulse`` + forward, ``lateral`` + right) on the hip now.
 
         The stance foot is pinned and the leg is massless and rigid, so the
         ground takes the impulse's component along the leg and the angular
         momentum about the stance foot changes by ``l cos(theta) J``:
         ``delta omega = J cos(theta) / (m l)`` (1 rad/s per N s at TOP for the
-        paper's walker).  Returns delta omega (rad/s); 0 once fallen.  A push
-        that reverses the walker is caught by the usual fall detection.
+        paper's walker).  Subclasses change the state through their model's
+        ``push_velocity_change``.  Returns delta omega (rad/s); 0 once fallen.
+        A push that reverses the walker is caught by the usual fall detection.
+        ``pushes_applied`` gets ``(time, impulse, delta omega, lateral, delta
+        roll rate)``.
         """
-        self._check_planar()
         pert.check_push(impulse, at_time=0.0)
+        self._check_lateral(lateral)
         if self.fallen:
             return 0.0
-        p = self.params
-        d = float(impulse) * math.cos(self.theta) / (p.mass * p.leg_length)
-        self.omega += d
-        self.pushes_applied.append((self.time, float(impulse), d))
+        d, d_roll = self._push_state(float(impulse), float(lateral))
+        self.pushes_applied.append((self.time, float(impulse), d, float(lateral), d_roll))
         return d
 
-    def schedule_push(self, impulse: float, at_time: float | None = None, at_phase: float | None = None) -> None:
+    def _push_state(self, impulse: float, lateral: float) -> tuple:
+        """Change the state by the push; returns (delta omega, delta roll rate)."""
+        p = self.params
+        d = impulse * math.cos(self.theta) / (p.mass * p.leg_length)
+        self.omega += d
+        return d, 0.0
+
+    def schedule_push(self, impulse: float, at_time: float | None = None, at_phase: float | None = None,
+                      lateral: float = 0.0) -> None:
         """Schedule a push at sim time ``at_time`` (s, not in the past) or at a phase of the step.
 
         ``at_phase`` f in [0, 1): when the stance angle reaches ``f * theta_td``
@@ -250,12 +265,13 @@ class Simulator:
         one.  f = 0 pushes at the TOP instant, after the action answering it.
         The push is applied at that exact instant inside a tick.
         """
-        self._check_planar()
         pert.check_push(impulse, at_time, at_phase)
+        self._check_lateral(lateral)
         if at_time is not None:
             if at_time < self.time - 1e-12:
                 raise ValueError(f"push at_time {at_time} s is in the past (sim time {self.time:.6f} s)")
-            self._pushes.append({"impulse": float(impulse), "at_time": float(at_time)})
+            self._pushes.append({"impulse": float(impulse), "lateral": float(lateral),
+                                 "at_time": float(at_time)})
             return
         step = self.step
         if self.phase == 2 or self.mode == "stand":
@@ -264,7 +280,8 @@ class Simulator:
             td = self._touchdown_target()
             if td is None or self.theta >= at_phase * td:
                 step += 1
-        self._pushes.append({"impulse": float(impulse), "at_phase": float(at_phase), "step": step})
+        self._pushes.append({"impulse": float(impulse), "lateral": float(lateral),
+                             "at_phase": float(at_phase), "step": step})
 
     @property
     def pending_pushes(self) -> int:
@@ -296,8 +313,8 @@ class Simulator:
                 tp = push["at_phase"] * target
                 if self.theta >= tp:
                     s = 0.0
-                elif self.omega >= 0.0 and self._rk4(self.theta, self.omega, h)[0] >= tp:
-                    s = self._crossing(self.theta, self.omega, h, tp)[0]
+                elif self.omega >= 0.0 and self._theta_after(h) >= tp:
+                    s = self._time_to_theta(h, tp)
                 else:
                     continue
             else:
@@ -308,7 +325,15 @@ class Simulator:
 
     def _fire(self, index: int) -> None:
         push = self._pushes.pop(index)
-        self.apply_push(push["impulse"])
+        self.apply_push(push["impulse"], push["lateral"])
+
+    def _theta_after(self, h: float) -> float:
+        """Stance angle after ``h`` s of the current phase (the subclasses' state has more)."""
+        return self._rk4(self.theta, self.omega, h)[0]
+
+    def _time_to_theta(self, h: float, target: float) -> float:
+        """Time s in (0, h] at which the stance angle reaches ``target``."""
+        return self._crossing(self.theta, self.omega, h, target)[0]
 
     # -- integration ----------------------------------------------------------
     def _rk4(self, theta: float, omega: float, h: float):

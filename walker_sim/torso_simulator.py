@@ -77,6 +77,19 @@ class TorsoSimulator(Simulator):
         return TorsoHipState(**base.__dict__, torso_pitch=self.psi, torso_pitch_rate=self.nu,
                              hip_torque=self.hip_torque)
 
+    # -- perturbations --------------------------------------------------------
+    def _push_state(self, impulse: float, lateral: float) -> tuple:
+        d_omega, d_nu = torso.push_velocity_change(self.theta, self.psi, impulse, self.params)
+        self.omega += float(d_omega)
+        self.nu += float(d_nu)
+        return float(d_omega), 0.0
+
+    def _theta_after(self, h: float) -> float:
+        return self._rk4t((self.theta, self.psi, self.omega, self.nu), h)[0]
+
+    def _time_to_theta(self, h: float, target: float) -> float:
+        return self._crossing_t((self.theta, self.psi, self.omega, self.nu), h, target)[0]
+
     # -- integration ----------------------------------------------------------
     def _acc(self, th, ps, om, nu):
         return torso._accel(math.sin(th), math.cos(th), math.sin(ps), math.cos(ps), ps, om, nu,
@@ -128,7 +141,7 @@ class TorsoSimulator(Simulator):
         p = self.params
         y = (self.theta, self.psi, self.omega, self.nu)
         if (self.phase == 1 and self.theta == 0.0 and self.omega == 0.0 and self.nu == 0.0
-                and self.psi == self.torso_target and self._acc(*y)[0] == 0.0):
+                and self.psi == self.torso_target and self._acc(*y)[0] == 0.0 and not self._pushes):
             # balanced at TOP with the torso at rest on its target: time passes, nothing moves
             self._finish_tick()
             return events
@@ -137,6 +150,14 @@ class TorsoSimulator(Simulator):
             if h <= 1e-15:
                 self._finish_tick()
                 return events
+            fire = None
+            if self._pushes:
+                fire, h_push = self._due_push(h, 0.5 * self.step_angle if self.phase == 1 else None)
+                if fire is not None:
+                    if h_push <= 0.0:
+                        self._fire(fire)
+                        continue
+                    h = h_push
             y = (self.theta, self.psi, self.omega, self.nu)
             y1 = self._rk4t(y, h)
             if self.phase == 1:
@@ -180,5 +201,9 @@ class TorsoSimulator(Simulator):
                 self._fall(torso.REASONS[torso.TORSO_FELL], events)
                 self._finish_tick()
                 return events
+            if fire is not None:
+                self.offset += h
+                self._fire(fire)
+                continue
             self._finish_tick()
             return events

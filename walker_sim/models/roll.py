@@ -198,6 +198,23 @@ def hip_velocity(theta, phi, omega, rho, p: RollParams = RollParams()):
                                         -l * (st * cp * omega + ct * sp * rho)), axis=-1)
 
 
+def push_velocity_change(theta, phi, impulse_x, impulse_y=0.0, p: RollParams = RollParams()):
+    """(delta omega, delta rho) in rad/s from a horizontal impulse on the hip (N s; x forward, y right).
+
+    The ground takes the impulse's component along the rigid massless leg,
+    so the hip velocity changes by the rest, ``(J - (J.e) e) / m``.  The two
+    columns of :func:`hip_velocity`'s map, ``l (cos t, -sin t sin f, -sin t cos f)``
+    for omega and ``l cos t (0, cos f, -sin f)`` for rho, are orthogonal with
+    norms ``l`` and ``l cos t``, which gives
+    ``delta omega = (Jx cos t - Jy sin t sin f) / (m l)`` and
+    ``delta rho = Jy cos f / (m l cos t)``.  Upright, 1 N s is 1 rad/s of
+    pitch or roll rate for the paper's walker.
+    """
+    st, ct, sp, cp = np.sin(theta), np.cos(theta), np.sin(phi), np.cos(phi)
+    ml = p.mass * p.leg_length
+    return (impulse_x * ct - impulse_y * st * sp) / ml, impulse_y * cp / (ml * ct)
+
+
 def swing_leg_angles(theta, phi, step_angle, step_roll):
     """World (pitch, roll) of the swing leg for hip angles (step_angle, step_roll).
 

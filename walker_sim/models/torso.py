@@ -214,6 +214,24 @@ def impact(theta, omega, psi, nu, step_angle, p: TorsoParams = TorsoParams()):
     return theta_p, omega_p, psi, nu_p
 
 
+def push_velocity_change(theta, psi, impulse, p: TorsoParams = TorsoParams()):
+    """(delta omega, delta nu) in rad/s from a horizontal impulse ``impulse`` (N s, + forward) on the hip.
+
+    The stance foot is pinned and the legs are massless, so the impulse acts
+    on the generalised coordinates (theta, psi) through the hip's Jacobian:
+    ``Q = (l cos(theta) J, 0)`` and ``M(q) delta q' = Q``.  The torso is
+    coupled through ``m12``: it rotates backwards when the hip is pushed
+    forwards.  Without torso inertia this is the planar
+    ``J cos(theta) / (m l)``.
+    """
+    q = p.leg_length * np.cos(theta) * impulse
+    m11, m12, m22 = mass_matrix(theta, psi, p)
+    if p.degenerate:
+        return q / m11, 0.0 * q
+    det = m11 * m22 - m12 * m12
+    return m22 * q / det, -m12 * q / det
+
+
 def kinetic_energy(theta, psi, omega, nu, p: TorsoParams = TorsoParams()):
     m11, m12, m22 = mass_matrix(theta, psi, p)
     return 0.5 * m11 * omega ** 2 + m12 * omega * nu + 0.5 * m22 * nu ** 2
