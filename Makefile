@@ -42,8 +42,11 @@ policies: $(STAMP)
 	$(PY) -m walker_dp_controller.torso_cli solve-both --out policies
 	nice -n 10 $(VENV)/bin/walker_dp solve --model roll --out policies/roll
 
+# the three robustness reports (about 2.5, 4 and 5 min on 2 cores)
 robustness: $(STAMP)
 	nice -n 10 $(VENV)/bin/walker_dp robustness --model planar --out docs/robustness.md
+	nice -n 10 $(VENV)/bin/walker_dp robustness --model torso --out docs/robustness_torso.md
+	nice -n 10 $(VENV)/bin/walker_dp robustness --model roll --out docs/robustness_roll.md
 
 # the cost-weight sweep behind docs/sweep.md (147 cells, 40 min with one worker on a busy 2-core machine; rerun to resume)
 sweep: $(STAMP)

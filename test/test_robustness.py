@@ -155,7 +155,8 @@ def test_cli_writes_the_report_and_figures(tmp_path, small_lib, capsys):
 
 
 @pytest.mark.parametrize("argv, msg", [
-    (["robustness", "--model", "torso"], "planar walker only"),
+    (["robustness", "--model", "torso", "--controllers", "lqr"], "DP tables only"),
+    (["robustness", "--model", "biped"], "biped"),
     (["robustness", "--controllers", "dp,mpc"], "--controllers"),
     (["robustness", "--policies", "MISSING"], "cannot load policies"),
 ])
@@ -164,3 +165,31 @@ def test_cli_refuses_bad_input(argv, msg, capsys, tmp_path):
     rc = main(argv + ["--out", str(tmp_path / "r.md"), "--quick"])
     assert rc != 0 and msg in capsys.readouterr().err
     assert not (tmp_path / "r.md").exists()
+
+
+@pytest.mark.parametrize("model, figures, words", [
+    ("torso", ("robustness_torso_push", "robustness_torso_basin"), ("flat ground", "| 5 |")),
+    ("roll", ("robustness_roll_push", "robustness_roll_basin"), ("flat ground", "lateral")),
+    ("torso-vertical", ("robustness_torso_vertical_push", "robustness_torso_vertical_basin"), ("| 5 |",)),
+])
+def test_cli_writes_the_torso_and_roll_reports(model, figures, words, tmp_path, capsys):
+    """walker_dp robustness --model torso|roll on a one-policy library: the DP tables' report and
+    its two figures; the linear laws are planar only."""
+    src = default_policy_dir(model)
+    d = tmp_path / "pols"
+    d.mkdir()
+    pol = PolicyLibrary.load(src).by_v(5.0)
+    shutil.copy(src / "v05.00.npz", d / "v05.00.npz")
+    write_index(d, [(pol, file_sha256(d / "v05.00.npz"))])
+    out = tmp_path / "docs" / f"robustness_{model}.md"
+    rc = main(["robustness", "--model", model, "--policies", str(d), "--out", str(out), "--quick",
+               "--quiet", "--no-sim-check"])
+    assert rc == 0
+    text = out.read_text()
+    for w in words:
+        assert w in text
+    for name in figures:
+        png = tmp_path / "docs" / "figures" / f"{name}.png"
+        assert png.stat().st_size > 5000 and f"figures/{name}.png" in text
+    assert f"walker_dp robustness --model {model} --quick" in text
+    assert "wrote" in capsys.readouterr().out

@@ -293,9 +293,59 @@ def cmd_compare(args):
     return 0
 
 
+ROBUSTNESS_OUT = {"planar": "docs/robustness.md", "torso": "docs/robustness_torso.md",
+                  "torso-vertical": "docs/robustness_torso_vertical.md", "roll": "docs/robustness_roll.md"}
+
+
 def cmd_robustness(args):
-    from .robustness import cmd_robustness as run
-    return run(args)
+    _check_model(args)
+    if args.out is None:
+        args.out = ROBUSTNESS_OUT[args.model]
+    if args.model == "planar":
+        from .robustness import cmd_robustness as run
+        return run(args)
+    if args.controllers is not None and args.controllers != "dp":
+        raise CliError(f"--controllers: the {args.model} walker has DP tables only (the linear laws "
+                       f"are for the planar walker); leave it out or give dp")
+    return _robustness_report(args)
+
+
+def _robustness_report(args) -> int:
+    """``walker_dp robustness --model torso|torso-vertical|roll``: the DP tables' report."""
+    import time
+    from dataclasses import replace
+    if args.model == "roll":
+        from . import robustness_roll as rb
+        spec_cls = rb.RollRobustnessSpec
+    else:
+        from . import robustness_torso as rb
+        spec_cls = rb.TorsoRobustnessSpec
+    lib = _library(args)
+    spec = spec_cls.quick() if args.quick else spec_cls()
+    if args.no_sim_check:
+        spec = replace(spec, sim_check_v=())
+    out = Path(args.out)
+    t0 = time.perf_counter()
+
+    def progress(kind, v):
+        if not args.quiet:
+            at = "" if v is None else f" v={v:g}"     # the torso loop batches every policy at once
+            print(f"  {kind}{at} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+
+    results = rb.evaluate_library(lib, spec, progress=progress)
+    # the held-vertical set is the torso report's other library: its own figure names
+    vertical = args.model == "torso-vertical"
+    fig_kw = {"prefix": "robustness_torso_vertical"} if vertical else {}
+    written = rb.write_figures(results, spec, out.parent / "figures", **fig_kw)
+    command = f"walker_dp robustness --model {args.model}" + (" --quick" if args.quick else "")
+    text = rb.format_report(results, spec, time.perf_counter() - t0, command,
+                            **({"figure_prefix": fig_kw["prefix"]} if vertical else {}))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    for w in written:
+        print(f"wrote {w}")
+    print(f"wrote {out}")
+    return 0
 
 
 def cmd_sweep(args):
@@ -427,13 +477,17 @@ def build_parser() -> argparse.ArgumentParser:
     cp.set_defaults(func=cmd_compare)
 
     rb = sub.add_parser("robustness", help="basin, pushes, terrain, model mismatch and TOP noise of each "
-                                           "policy (DP vs gain-scheduled vs LQR); writes docs/robustness.md")
+                                           "policy (planar: DP vs gain-scheduled vs LQR); writes "
+                                           "docs/robustness.md (torso, roll: docs/robustness_<model>.md)")
     model_arg(rb)
     policies_arg(rb)
-    rb.add_argument("--out", default="docs/robustness.md",
-                    help="markdown report; figures go to figures/ beside it (default docs/robustness.md)")
-    rb.add_argument("--controllers", default="dp,gain_scheduled,lqr",
-                    help="comma-separated controller types (default dp,gain_scheduled,lqr)")
+    rb.add_argument("--out", default=None,
+                    help="markdown report; figures go to figures/ beside it (default docs/robustness.md "
+                         "for planar, docs/robustness_torso.md, docs/robustness_torso_vertical.md, "
+                         "docs/robustness_roll.md)")
+    rb.add_argument("--controllers", default=None,
+                    help="comma-separated controller types (planar; default dp,gain_scheduled,lqr); "
+                         "the other walkers have dp only")
     rb.add_argument("--quick", action="store_true", help="coarse scans, 3 seeds, no simulator check (seconds)")
     rb.add_argument("--no-sim-check", action="store_true", help="skip re-running thresholds on the 1 ms simulator")
     rb.add_argument("--quiet", action="store_true", help="no progress lines")
