@@ -340,9 +340,14 @@ def _robustness_report(args) -> int:
     command = f"walker_dp robustness --model {args.model}" + (" --quick" if args.quick else "")
     text = rb.format_report(results, spec, time.perf_counter() - t0, command,
                             **({"figure_prefix": fig_kw["prefix"]} if vertical else {}))
+    return write_report(out, text, written)
+
+
+def write_report(out: Path, text: str, figures=()) -> int:
+    """Write a generated markdown report and say what was written (its figures first)."""
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
-    for w in written:
+    for w in figures:
         print(f"wrote {w}")
     print(f"wrote {out}")
     return 0

@@ -720,7 +720,7 @@ def write_figures(results: dict, spec: RobustnessSpec, out_dir) -> list:
 def cmd_robustness(args) -> int:
     """``walker_dp robustness``: evaluate every policy and controller, write the report and figures."""
     import sys
-    from .cli import CliError, _library
+    from .cli import CliError, _library, write_report
     if args.model != "planar":
         raise CliError(f"this report is the planar walker's (got --model {args.model}); "
                        "walker_dp robustness dispatches the others")
@@ -746,9 +746,4 @@ def cmd_robustness(args) -> int:
     written = write_figures(results, spec, fig_dir)
     command = "walker_dp robustness --model planar" + (" --quick" if args.quick else "")
     text = format_report(results, spec, time.perf_counter() - t0, command)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
-    for w in written:
-        print(f"wrote {w}")
-    print(f"wrote {out}")
-    return 0
+    return write_report(out, text, written)

@@ -192,14 +192,10 @@ class RollSimulator(Simulator):
             if h <= 1e-15:
                 self._finish_tick()
                 return events
-            fire = None
-            if self._pushes:
-                fire, h_push = self._due_push(h, 0.5 * self.step_angle if self.phase == 1 else None)
-                if fire is not None:
-                    if h_push <= 0.0:
-                        self._fire(fire)
-                        continue
-                    h = h_push
+            cut = self._cut_at_push(h, 0.5 * self.step_angle if self.phase == 1 else None)
+            if cut is None:
+                continue                      # a push fired at this instant
+            h, fire = cut
             y = (self.theta, self.phi, self.omega, self.rho)
             if self.phase == 1 and self.theta == 0.0 and self._guard(y) <= 0.0:
                 return self._fail(y, h, roll.NO_TOUCHDOWN, events)   # the swing foot would scuff

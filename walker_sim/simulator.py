@@ -323,6 +323,23 @@ class Simulator:
                 best, s_best = i, s
         return best, s_best
 
+    def _cut_at_push(self, h: float, target):
+        """The next ``h`` of integration, cut at a scheduled push inside it.
+
+        Fires a push due now and returns None (the caller restarts its step);
+        else ``(h, index)``, with ``h`` shortened to the push's instant and the
+        push's index, or ``(h, None)`` with no push inside ``h``.
+        """
+        if not self._pushes:
+            return h, None
+        fire, h_push = self._due_push(h, target)
+        if fire is None:
+            return h, None
+        if h_push <= 0.0:
+            self._fire(fire)
+            return None
+        return h_push, fire
+
     def _fire(self, index: int) -> None:
         push = self._pushes.pop(index)
         self.apply_push(push["impulse"], push["lateral"])
@@ -410,14 +427,10 @@ class Simulator:
                     self._fall(pert.REASONS[pert.TRIPPED if dh > 0 else pert.MISSED_FOOTHOLD], events)
                     self._finish_tick()
                     return events
-            fire = None
-            if self._pushes:
-                fire, h_push = self._due_push(h, target)
-                if fire is not None:
-                    if h_push <= 0.0:
-                        self._fire(fire)
-                        continue
-                    h = h_push
+            cut = self._cut_at_push(h, target)
+            if cut is None:
+                continue                      # a push fired at this instant
+            h, fire = cut
             th1, om1 = self._rk4(self.theta, self.omega, h)
             if self.phase == 1:
                 if th1 >= target and self.omega >= 0.0:

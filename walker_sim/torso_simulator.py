@@ -150,14 +150,10 @@ class TorsoSimulator(Simulator):
             if h <= 1e-15:
                 self._finish_tick()
                 return events
-            fire = None
-            if self._pushes:
-                fire, h_push = self._due_push(h, 0.5 * self.step_angle if self.phase == 1 else None)
-                if fire is not None:
-                    if h_push <= 0.0:
-                        self._fire(fire)
-                        continue
-                    h = h_push
+            cut = self._cut_at_push(h, 0.5 * self.step_angle if self.phase == 1 else None)
+            if cut is None:
+                continue                      # a push fired at this instant
+            h, fire = cut
             y = (self.theta, self.psi, self.omega, self.nu)
             y1 = self._rk4t(y, h)
             if self.phase == 1:
