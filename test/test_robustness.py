@@ -168,9 +168,11 @@ def test_cli_refuses_bad_input(argv, msg, capsys, tmp_path):
 
 
 @pytest.mark.parametrize("model, figures, words", [
-    ("torso", ("robustness_torso_push", "robustness_torso_basin"), ("flat ground", "| 5 |")),
     ("roll", ("robustness_roll_push", "robustness_roll_basin"), ("flat ground", "lateral")),
-    ("torso-vertical", ("robustness_torso_vertical_push", "robustness_torso_vertical_basin"), ("| 5 |",)),
+    # the torso report's own tests are in test_robustness_torso.py; here the held-vertical set,
+    # whose figures must not overwrite the torso report's
+    ("torso-vertical", ("robustness_torso_vertical_push", "robustness_torso_vertical_basin"),
+     ("flat ground", "| 5 |")),
 ])
 def test_cli_writes_the_torso_and_roll_reports(model, figures, words, tmp_path, capsys):
     """walker_dp robustness --model torso|roll on a one-policy library: the DP tables' report and
