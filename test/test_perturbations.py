@@ -438,3 +438,28 @@ def test_model_mismatch_scales_every_walkers_parameters():
     assert (r.mass, r.leg_length, r.max_ankle_torque) == (1.5, 0.9, 0.5)
     with pytest.raises(TypeError):
         m.apply({"mass": 1.0})
+
+
+@pytest.mark.parametrize("make", [TorsoSimulator, RollSimulator])
+def test_a_push_while_the_other_walkers_stand_at_rest_is_applied_at_its_time(make):
+    """Balanced at TOP with a push pending: nothing moves (no fall) until the push, which is
+    applied at its time inside the tick; then the walker walks off the pushed rate."""
+    sim = make()
+    sim.schedule_push(0.5, at_time=0.0105)
+    events = []
+    for _ in range(10):
+        events += sim.advance()
+    assert not events and not sim.fallen and sim.omega == 0.0 and sim.theta == 0.0
+    assert sim.pending_pushes == 1
+    sim.advance()
+    assert not sim.fallen and sim.pending_pushes == 0
+    assert sim.pushes_applied[0][0] == pytest.approx(0.0105) and sim.omega > 0.4 and sim.theta > 0
+
+
+@pytest.mark.parametrize("make", [TorsoSimulator, RollSimulator])
+def test_a_phase_push_pending_at_rest_waits_without_falling(make):
+    sim = make()
+    sim.schedule_push(0.5, at_phase=0.5)
+    for _ in range(50):
+        assert sim.advance() == []
+    assert not sim.fallen and sim.pending_pushes == 1 and sim.theta == 0.0

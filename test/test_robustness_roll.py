@@ -124,11 +124,6 @@ def test_mismatch_ranges_contain_nominal(results, v):
 
 
 def test_sim_check_agrees_on_the_lateral_threshold(lib, results):
-    from walker_sim.roll_simulator import RollSimulator
-    try:
-        RollSimulator().schedule_push(0.0, at_phase=0.0, lateral=0.1)
-    except (NotImplementedError, TypeError) as e:
-        pytest.skip(f"RollSimulator.schedule_push(lateral=...) not available yet: {e}")
     pol, r = lib.by_v(5.0), results[5.0]
     checks = rr.sim_checks(pol, r.x_star, {"forward": 0.0, "backward": 0.0, "lateral": r.push_lateral.value}, QUICK)
     assert len(checks) == 2

@@ -46,10 +46,7 @@ def test_push_velocity_change_conserves_the_right_momenta(params):
 def test_push_velocity_change_is_what_the_simulator_applies():
     sim = TorsoSimulator(P, 0.9, 0.2, -0.1)
     sim.set_action(0.5, 0.1, 0.2)
-    try:
-        d = sim.apply_push(0.4)
-    except NotImplementedError as e:
-        pytest.skip(f"TorsoSimulator has no pushes yet: {e}")
+    d = sim.apply_push(0.4)
     d_om, d_nu = torso.push_velocity_change(0.0, 0.2, 0.4, P)
     assert d == pytest.approx(d_om, abs=1e-14)
     assert sim.omega == pytest.approx(0.9 + d_om, abs=1e-14) and sim.nu == pytest.approx(-0.1 + d_nu, abs=1e-14)
@@ -217,10 +214,7 @@ def test_noise_threshold(pols, results):
 
 def test_sim_check_agrees_on_the_push_thresholds(pols, results):
     spec = rt.TorsoRobustnessSpec.quick()
-    try:
-        checks = rt.sim_checks(pols[0], results[0], spec)
-    except NotImplementedError as e:
-        pytest.skip(f"TorsoSimulator.schedule_push is not implemented yet: {e}")
+    checks = rt.sim_checks(pols[0], results[0], spec)
     assert len(checks) == 4
     assert [c[1] for c in checks] == [True, False, True, False]   # each threshold recovers, the next push fails
     assert all(c[1] == c[2] for c in checks), checks

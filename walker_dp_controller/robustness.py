@@ -724,7 +724,7 @@ def cmd_robustness(args) -> int:
     if args.model != "planar":
         raise CliError(f"this report is the planar walker's (got --model {args.model}); "
                        "walker_dp robustness dispatches the others")
-    controllers = args.controllers or ",".join(CONTROLLER_TYPES)
+    controllers = ",".join(CONTROLLER_TYPES) if args.controllers is None else args.controllers
     kinds = [k.strip() for k in controllers.split(",") if k.strip()]
     bad = [k for k in kinds if k not in CONTROLLER_TYPES]
     if not kinds or bad:

@@ -41,6 +41,7 @@ policies are re-run on the 1 ms RollSimulator.  Seeded and deterministic.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -403,14 +404,23 @@ def evaluate_library(library, spec: RollRobustnessSpec = RollRobustnessSpec(), p
 
 # --- the report ----------------------------------------------------------------
 
+def _inward(lo: float, hi: float, digits: int = 2) -> str:
+    """``lo-hi`` rounded inwards (lo up, hi down), so a printed end was walked, not failed."""
+    k = 10 ** digits
+    return f"{math.ceil(lo * k - 1e-9) / k:.{digits}f}-{math.floor(hi * k + 1e-9) / k:.{digits}f}"
+
+
 def _t(th: Threshold, fmt: str = ".3f") -> str:
     return f">= {th.value:{fmt}}" if th.fail is None else f"{th.value:{fmt}}; {th.fails_by}"
 
 
 def _span(rs, attr, fmt=".3f") -> str:
-    vals = [getattr(r, attr).value for r in rs]
+    ths = [getattr(r, attr) for r in rs]
+    vals = [t.value for t in ths]
     lo, hi = int(np.argmin(vals)), int(np.argmax(vals))
-    return f"{vals[lo]:{fmt}} (v = {rs[lo].v:g}) to {vals[hi]:{fmt}} (v = {rs[hi].v:g})"
+    ge = [">= " if t.fail is None else "" for t in ths]     # the end of the scan: nothing failed
+    return (f"{ge[lo]}{vals[lo]:{fmt}} (v = {rs[lo].v:g}) to {ge[hi]}{vals[hi]:{fmt}} "
+            f"(v = {rs[hi].v:g})")
 
 
 def findings(results: list, spec: RollRobustnessSpec) -> list:
@@ -436,8 +446,8 @@ def findings(results: list, spec: RollRobustnessSpec) -> list:
     lat = sum(r.push_lateral.value < min(r.push_forward.value, r.push_backward.value) for r in rs)
     out.append(f"Largest push recovered{over} (N s): lateral {_span(rs, 'push_lateral')}; forward "
                f"{_span(rs, 'push_forward')}; backward {_span(rs, 'push_backward')}. Lateral is the "
-               f"weakest direction in {lat} of {len(rs)} (the step roll answering the pushed TOP is committed, "
-               "zero at x*, so the lateral correction starts one step later).")
+               f"weakest direction in {lat} of {len(rs)}. (A likely reason, not measured here: the step roll "
+               "answering the pushed TOP is committed, zero at x*, so the lateral correction starts a step later.)")
     stops = sum(r.x_star - r.push_backward.value <= 0.05 * r.x_star + spec.resolution(spec.push_max) for r in rs)
     lift = sum(r.push_forward.value > P.max_pitch_rate - r.x_star for r in rs)
     out.append(f"A backward push fails only once it nearly stops the walker at TOP (within 5 % of w*) in {stops} "
@@ -448,9 +458,9 @@ def findings(results: list, spec: RollRobustnessSpec) -> list:
                f"sigma {_span(rs, 'roll_noise', '.4f')} rad{over} (most often failing by "
                f"{_most([r.roll_noise.fails_by for r in results])}).")
     weak = max(results, key=lambda r: r.torque_limit.value)
-    out.append(f"Tolerated at every speed: mass x{max(r.mass[0] for r in results):.2f}-"
-               f"{min(r.mass[1] for r in results):.2f}, leg length x{max(r.leg_length[0] for r in results):.2f}-"
-               f"{min(r.leg_length[1] for r in results):.2f}, torque limit down to x{weak.torque_limit.value:.2f} "
+    out.append(f"Tolerated at every speed: mass x{_inward(max(r.mass[0] for r in results), min(r.mass[1] for r in results))}, "
+               f"leg length x{_inward(max(r.leg_length[0] for r in results), min(r.leg_length[1] for r in results))}, "
+               f"torque limit down to x{math.ceil(weak.torque_limit.value * 100 - 1e-9) / 100:.2f} "
                f"(the weakest, v = {weak.v:g}).")
     checks = [c for r in results for c in r.sim_checks]
     if checks:
@@ -514,7 +524,7 @@ def format_report(results: list, spec: RollRobustnessSpec, seconds: float, comma
     table("TOP noise tolerated (std; how the first larger one fails)", ["pitch rate (rad/s)", "roll (rad)"],
           lambda r: [_t(r.noise), _t(r.roll_noise, ".4f")])
     table("Model mismatch tolerated (simulated / nominal)", ["mass", "leg length", "torque limit"],
-          lambda r: [f"{r.mass[0]:.3f}-{r.mass[1]:.3f}", f"{r.leg_length[0]:.3f}-{r.leg_length[1]:.3f}",
+          lambda r: [_inward(*r.mass, 3), _inward(*r.leg_length, 3),
                      f">= {r.torque_limit.value:.3f}"])
     checks = [(r.v, c) for r in results for c in r.sim_checks]
     if checks:

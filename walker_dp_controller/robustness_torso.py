@@ -541,8 +541,7 @@ def sim_checks(policy, res: TorsoRobustness, spec: TorsoRobustnessSpec, params: 
     the loop of the metric, pushed step on the simulator then the step map,
     recovers the first and not the second); here every step is the
     simulator's.  Returns [(label, metric's loop recovers, simulator
-    recovers)].  Raises NotImplementedError where the simulator has no
-    ``schedule_push``.
+    recovers)].
     """
     runs = [(f"{name} {label} ({J:.3f} N s)", sgn * J)
             for name, sgn, pair in (("forward", 1.0, (res.push_forward, res.push_forward_fail)),
@@ -562,6 +561,12 @@ def sim_checks(policy, res: TorsoRobustness, spec: TorsoRobustnessSpec, params: 
 
 
 # --- report --------------------------------------------------------------------
+
+def _inward(lo: float, hi: float, digits: int = 2) -> str:
+    """``lo-hi`` rounded inwards (lo up, hi down), so a printed end was walked, not failed."""
+    k = 10 ** digits
+    return f"{math.ceil(lo * k - 1e-9) / k:.{digits}f}-{math.floor(hi * k + 1e-9) / k:.{digits}f}"
+
 
 def _ge(value, scan_end, fmt=".3f") -> str:
     return f">= {value:{fmt}}" if abs(value - scan_end) < 1e-12 else f"{value:{fmt}}"
@@ -589,9 +594,11 @@ def findings(results: list, spec: TorsoRobustnessSpec) -> list:
     """A few sentences computed from the results (nothing here is typed in by hand)."""
     n = len(results)
 
+    ends = {"noise": spec.noise_max, "push_forward": spec.push_max, "push_backward": spec.push_max}
+
     def arg(attr, fn=min, unit="N s"):
         r = fn(results, key=lambda r: getattr(r, attr))
-        return f"{getattr(r, attr):.3f} {unit} (v = {r.v:g})"
+        return f"{_ge(getattr(r, attr), ends.get(attr, math.inf))} {unit} (v = {r.v:g})"
 
     def most(attr):
         names, counts = np.unique([getattr(r, attr).split(",")[0] for r in results], return_counts=True)
@@ -617,9 +624,9 @@ def findings(results: list, spec: TorsoRobustnessSpec) -> list:
     return out + [
         f"TOP-noise sigma walked on every seed: smallest {arg('noise', unit='rad/s')}, largest "
         f"{arg('noise', max, 'rad/s')}.",
-        f"Mass scale tolerated at every speed: {max(r.mass[0] for r in results):.2f}-"
-        f"{min(r.mass[1] for r in results):.2f}x; leg length {max(r.leg_length[0] for r in results):.2f}-"
-        f"{min(r.leg_length[1] for r in results):.2f}x; torque-limit scale down to "
+        f"Mass scale tolerated at every speed: {_inward(max(r.mass[0] for r in results), min(r.mass[1] for r in results))}x; "
+        f"leg length {_inward(max(r.leg_length[0] for r in results), min(r.leg_length[1] for r in results))}x; "
+        "torque-limit scale down to "
         f"{max(r.torque_limit for r in results):.3f} at every speed (the least tolerant: v = "
         f"{max(results, key=lambda r: r.torque_limit).v:g}).",
         f"Carrying the torso rate (the DP drops it) moves the TOP-rate fixed point by at most "
@@ -644,8 +651,8 @@ def _push_limits(results: list, spec: TorsoRobustnessSpec) -> str:
     text = (f"It falls in the pushed step itself (step 0, before the controller's first answer) at {f0}/{n} "
             f"speeds forward and {b0}/{n} backward")
     if f0 == b0 == n:
-        text += (": every scanned push whose own step reaches a TOP in range is recovered, so the limits are "
-                 "those of the passive pushed step, not of the controller.")
+        text += (": every push below the limit is recovered, and the first failing one falls before the "
+                 "controller answers, so the limits are those of the passive pushed step, not of the controller.")
     else:
         later = [f"{r.v:g}" + ("" if s_f else " fwd") + ("" if s_b else " back")
                  for r, s_f, s_b in zip(results, step0["forward"], step0["backward"]) if not (s_f and s_b)]
@@ -770,8 +777,8 @@ def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, comm
     add("| v | speed (m/s) | noise sigma (rad/s) | mass x | leg length x | torque limit x |")
     add("|---:|---:|---:|---:|---:|---:|")
     for r in results:
-        add(f"| {r.v:g} | {r.forward_speed:.3f} | {_ge(r.noise, spec.noise_max)} | {r.mass[0]:.2f}-{r.mass[1]:.2f} | "
-            f"{r.leg_length[0]:.2f}-{r.leg_length[1]:.2f} | {r.torque_limit:.3f} |")
+        add(f"| {r.v:g} | {r.forward_speed:.3f} | {_ge(r.noise, spec.noise_max)} | {_inward(*r.mass)} | "
+            f"{_inward(*r.leg_length)} | {r.torque_limit:.3f} |")
     add("")
     add("## Findings")
     add("")

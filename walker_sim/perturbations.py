@@ -1,4 +1,10 @@
-"""Perturbations of the planar walker: pushes, terrain, model mismatch, TOP noise (pure numpy).
+"""Perturbations: pushes, terrain, model mismatch, TOP noise (pure numpy).
+
+Terrain and the vectorised ``perturbed_step_map`` are the planar walker's;
+``ModelMismatch`` and ``TopNoise`` serve all three walkers, and each
+simulator applies pushes (the torso and roll models through their own
+``push_velocity_change``).  The ``Perturbations`` bundle's pushes are
+forward only.
 
 Everything here is seeded and serialisable (``to_dict`` / ``from_dict``, JSON
 types only), so a perturbed run can be recorded and reproduced exactly.  The

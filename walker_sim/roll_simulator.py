@@ -99,6 +99,11 @@ class RollSimulator(Simulator):
                             hip_roll=float(roll.swing_hip_roll(th, self.step_angle, self.step_roll)),
                             hip_y=self.foot_y + l * ct * sp, hip_vy=vy, foot_y=self.foot_y)
 
+    def _balanced_at_top(self) -> bool:
+        """Upright at TOP, at rest, with no torque: nothing moves."""
+        return (self.phase == 1 and self.theta == 0.0 and self.omega == 0.0 and self.phi == 0.0
+                and self.rho == 0.0 and self.ankle_torque == 0.0)
+
     # -- perturbations --------------------------------------------------------
     def _push_state(self, impulse: float, lateral: float) -> tuple:
         d_omega, d_rho = roll.push_velocity_change(self.theta, self.phi, impulse, lateral, self.params)
@@ -183,9 +188,8 @@ class RollSimulator(Simulator):
             self._finish_tick()
             return events
         p = self.params
-        if (self.phase == 1 and self.theta == 0.0 and self.omega == 0.0 and self.phi == 0.0
-                and self.rho == 0.0 and self.ankle_torque == 0.0 and not self._pushes):
-            self._finish_tick()   # balanced upright at TOP with no torque: nothing moves
+        if self._balanced_at_top() and not self._pushes:
+            self._finish_tick()   # time passes, nothing moves
             return events
         while True:
             h = p.dt - self.offset
@@ -196,6 +200,14 @@ class RollSimulator(Simulator):
             if cut is None:
                 continue                      # a push fired at this instant
             h, fire = cut
+            if self._balanced_at_top():
+                # nothing moves until the pending push: time passes up to it
+                self.offset += h
+                if fire is not None:
+                    self._fire(fire)
+                    continue
+                self._finish_tick()
+                return events
             y = (self.theta, self.phi, self.omega, self.rho)
             if self.phase == 1 and self.theta == 0.0 and self._guard(y) <= 0.0:
                 return self._fail(y, h, roll.NO_TOUCHDOWN, events)   # the swing foot would scuff

@@ -124,6 +124,9 @@ class SimNode(Node):
         self.perturbations = self._read_perturbations()
         if simulator is None:
             p = self.perturbations.sim_params(p)      # model mismatch: the simulated walker
+        elif not self.perturbations.mismatch.is_nominal:
+            raise ConfigError("the mismatch scales apply to the simulator the node builds; "
+                              "pass ModelMismatch(...).apply(params) to the simulator given instead")
         self._rtf = g("real_time_factor").value
         self._lockstep_max = g("lockstep_max_factor").value
         self._initial_rate = g("initial_pitch_rate").value

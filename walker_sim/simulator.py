@@ -113,8 +113,9 @@ class Simulator:
         self._pending_law = None
         self.foot_z = 0.0            # m, stance foot height (terrain)
         self._td_key = self._td = None  # cached touchdown angle of the current step (terrain)
-        self._pushes = []            # scheduled: dicts with impulse, at_time or (at_phase, step)
-        self.pushes_applied = []     # (time s, impulse N s, pitch-rate change rad/s), in order
+        self._pushes = []            # scheduled: dicts with impulse, lateral, at_time or (at_phase, step)
+        # (time s, impulse N s, pitch-rate change rad/s, lateral N s, roll-rate change rad/s), in order
+        self.pushes_applied = []
 
     @property
     def time(self) -> float:

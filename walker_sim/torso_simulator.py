@@ -77,6 +77,12 @@ class TorsoSimulator(Simulator):
         return TorsoHipState(**base.__dict__, torso_pitch=self.psi, torso_pitch_rate=self.nu,
                              hip_torque=self.hip_torque)
 
+    def _balanced_at_top(self) -> bool:
+        """At TOP, at rest, with the torso at rest on its target and no torque: nothing moves."""
+        return (self.phase == 1 and self.theta == 0.0 and self.omega == 0.0 and self.nu == 0.0
+                and self.psi == self.torso_target
+                and self._acc(self.theta, self.psi, self.omega, self.nu)[0] == 0.0)
+
     # -- perturbations --------------------------------------------------------
     def _push_state(self, impulse: float, lateral: float) -> tuple:
         d_omega, d_nu = torso.push_velocity_change(self.theta, self.psi, impulse, self.params)
@@ -139,11 +145,8 @@ class TorsoSimulator(Simulator):
             self._finish_tick()
             return events
         p = self.params
-        y = (self.theta, self.psi, self.omega, self.nu)
-        if (self.phase == 1 and self.theta == 0.0 and self.omega == 0.0 and self.nu == 0.0
-                and self.psi == self.torso_target and self._acc(*y)[0] == 0.0 and not self._pushes):
-            # balanced at TOP with the torso at rest on its target: time passes, nothing moves
-            self._finish_tick()
+        if self._balanced_at_top() and not self._pushes:
+            self._finish_tick()       # time passes, nothing moves
             return events
         while True:
             h = p.dt - self.offset
@@ -154,6 +157,14 @@ class TorsoSimulator(Simulator):
             if cut is None:
                 continue                      # a push fired at this instant
             h, fire = cut
+            if self._balanced_at_top():
+                # nothing moves until the pending push: time passes up to it
+                self.offset += h
+                if fire is not None:
+                    self._fire(fire)
+                    continue
+                self._finish_tick()
+                return events
             y = (self.theta, self.psi, self.omega, self.nu)
             y1 = self._rk4t(y, h)
             if self.phase == 1:
