@@ -15,7 +15,9 @@ error and a non-zero exit).  See ``docs/ros_interface.md``.
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time
 
 import rclpy
@@ -26,6 +28,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
@@ -276,7 +279,13 @@ class DpControllerNode(Node):
 
 def main(args=None) -> int:
     """Run the controller until SIGINT/SIGTERM; exit 1 if the policies cannot be loaded."""
-    rclpy.init(args=args)
+    # rclpy's own handlers shut the context down from the signal, under a callback
+    # that may be publishing ("publisher's context is invalid", exit 1): the signals
+    # set a flag instead, checked between the executor's slices, as in walker_sim
+    stop = threading.Event()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: stop.set())
     node = None
     rc = 0
     try:
@@ -285,7 +294,7 @@ def main(args=None) -> int:
         # SingleThreadedExecutor; its spin() never returns on Jazzy, so spin in slices
         executor = EventsExecutor()
         executor.add_node(node)
-        while rclpy.ok():
+        while rclpy.ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
