@@ -17,7 +17,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from ros_procs import exe, ros_env
 from walker_dp_controller.demo import (PAPER_SCHEDULE, Segment, Step, analyse, find_switches,
-                                       format_table, plan)
+                                       first_answered_by, format_table, plan)
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 
@@ -135,3 +135,6 @@ def test_a_late_switch_is_found_from_the_commands():
     a.switch_top, b.switch_top = 0, 4          # sent for TOP 4, reached the controller at TOP 6
     find_switches([a, b], steps)
     assert (a.switch_top, b.switch_top) == (0, 6)
+    # the demo's end of run waits for the last policy's own hold: none of its commands yet
+    assert first_answered_by(b.policy, steps[:6], 4) is None
+    assert first_answered_by(b.policy, steps, 4) == 6

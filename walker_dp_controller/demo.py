@@ -103,15 +103,22 @@ def find_switches(segments: list, steps: list) -> None:
     for i, seg in enumerate(segments[1:], start=1):
         if seg.policy is None or seg.switch_top is None or seg.policy is segments[i - 1].policy:
             continue
-        for k in range(seg.switch_top, len(steps)):   # never earlier: it was sent for this TOP
-            st = steps[k]
-            if st.step_angle is None:
-                continue
-            want = dict(zip(seg.policy.action_names, seg.policy.action(*st.state)))
-            got = st.actions
-            if all(math.isclose(want[k], got[k], abs_tol=1e-9) for k in want):
-                seg.switch_top = k
-                break
+        k = first_answered_by(seg.policy, steps, seg.switch_top)
+        if k is not None:
+            seg.switch_top = k
+
+
+def first_answered_by(policy, steps: list, start: int) -> int | None:
+    """Index of the first TOP from ``start`` whose command is ``policy``'s action, or None."""
+    for k in range(start, len(steps)):     # never earlier: the speed was sent for ``start``
+        st = steps[k]
+        if st.step_angle is None:
+            continue
+        want = dict(zip(policy.action_names, policy.action(*st.state)))
+        got = st.actions
+        if all(math.isclose(want[n], got[n], abs_tol=1e-9) for n in want):
+            return k
+    return None
 
 
 def analyse(segments: list, steps: list, leg_length: float,
@@ -382,8 +389,18 @@ class Run:
         if self.status.get("fallen") == "true":
             raise DemoError(f"the walker fell ({self.status.get('fall_reason')}) at step "
                             f"{self.status.get('step')}")
-        return self.origin_s is not None and bool(self.steps) and \
-            self.steps[-1].stamp_ns * 1e-9 >= self.origin_s + self.end_s
+        if not (self.origin_s is not None and self.steps
+                and self.steps[-1].stamp_ns * 1e-9 >= self.origin_s + self.end_s):
+            return False
+        # A demo starved of CPU sees TOPs late and so sends the last speed late: the
+        # controller then switches well after the segment's start.  That segment still
+        # gets its hold from where its policy took over, so it is walked, not cut off.
+        last, prev = self.segments[-1], self.segments[-2] if len(self.segments) > 1 else None
+        if prev is None or last.policy is None or last.policy is prev.policy or last.switch_top is None:
+            return True
+        k = first_answered_by(last.policy, self.steps, min(last.switch_top, len(self.steps) - 1))
+        return k is not None and \
+            self.steps[-1].stamp_ns - self.steps[k].stamp_ns >= int(round(self.hold * 1e9))
 
 
 def _step_time_predictor(sim_model: str, leg_length: float):
