@@ -201,12 +201,8 @@ class RollSimulator(Simulator):
                 continue                      # a push fired at this instant
             h, fire = cut
             if self._balanced_at_top():
-                # nothing moves until the pending push: time passes up to it
-                self.offset += h
-                if fire is not None:
-                    self._fire(fire)
+                if self._wait_for_push(h, fire):
                     continue
-                self._finish_tick()
                 return events
             y = (self.theta, self.phi, self.omega, self.rho)
             if self.phase == 1 and self.theta == 0.0 and self._guard(y) <= 0.0:

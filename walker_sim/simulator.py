@@ -324,6 +324,24 @@ class Simulator:
                 best, s_best = i, s
         return best, s_best
 
+    def _balanced_at_top(self) -> bool:
+        """At TOP, at rest, with no torque: nothing moves until pushed (the subclasses add
+        their own state)."""
+        return self.phase == 1 and self.theta == 0.0 and self.omega == 0.0 and self.ankle_torque == 0.0
+
+    def _wait_for_push(self, h: float, fire) -> bool:
+        """Balanced at TOP with a push pending: let ``h`` pass, and fire push ``fire`` at its end.
+
+        True when a push fired (the caller goes on with its tick); False when
+        the tick is finished.
+        """
+        self.offset += h
+        if fire is not None:
+            self._fire(fire)
+            return True
+        self._finish_tick()
+        return False
+
     def _cut_at_push(self, h: float, target):
         """The next ``h`` of integration, cut at a scheduled push inside it.
 
@@ -408,8 +426,7 @@ class Simulator:
         p = self.params
         if self.mode == "stand":
             return self._stand_tick(events)
-        if (self.theta == 0.0 and self.omega == 0.0 and self.ankle_torque == 0.0 and self.phase == 1
-                and not self._pushes):
+        if self._balanced_at_top() and not self._pushes:
             # balanced at TOP with no torque: time passes, nothing moves
             self._finish_tick()
             return events
@@ -420,7 +437,7 @@ class Simulator:
                 return events
             target = self._touchdown_target() if self.phase == 1 else None
             if self.phase == 1 and target is None:
-                if self.theta == 0.0 and self.omega == 0.0 and self.ankle_torque == 0.0:
+                if self._balanced_at_top():
                     target = math.inf  # balanced at TOP: nothing moves until pushed
                 else:
                     # the next foothold is out of the swing foot's reach

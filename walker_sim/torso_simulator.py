@@ -158,12 +158,8 @@ class TorsoSimulator(Simulator):
                 continue                      # a push fired at this instant
             h, fire = cut
             if self._balanced_at_top():
-                # nothing moves until the pending push: time passes up to it
-                self.offset += h
-                if fire is not None:
-                    self._fire(fire)
+                if self._wait_for_push(h, fire):
                     continue
-                self._finish_tick()
                 return events
             y = (self.theta, self.psi, self.omega, self.nu)
             y1 = self._rk4t(y, h)
