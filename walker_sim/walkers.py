@@ -1,0 +1,97 @@
+"""The registry of walkers: one line per walker, read by every tool.
+
+A *walker* is what a user names with ``--model`` / ``model:=``: a policy set
+designed by the DP for one simulated body.  Each entry binds
+
+* ``body``: the simulated model (``walker_sim model:=``), a module of
+  :mod:`walker_sim.models` holding the params dataclass, the hybrid
+  dynamics, the vectorised step map and the 1 ms simulator hooks;
+* ``problem``: the DP problem module (grids, cost terms, design, equilibrium)
+  in :mod:`walker_dp_controller.problems`;
+* the names of the Poincare state and of the actions (the step-map contract);
+* ``policy_dir``: the shipped policy folder under ``policies/``.
+
+Modules are named by dotted path and imported on first use, so this module
+imports nothing above :mod:`walker_sim` (the simulator never loads a DP
+problem; the controller and the CLIs do).  Several walkers may share a body:
+``torso-vertical`` is the ``torso`` body with the torso target held at 0.
+
+Adding a walker is a model file, a problem file and one :class:`Walker` line
+in :data:`WALKERS` (see ``docs/architecture.md``).
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from types import ModuleType
+
+
+@dataclass(frozen=True)
+class Walker:
+    """One registered walker (policy set) and where its pieces live."""
+
+    name: str                 # CLI / parameter name, e.g. 'torso-vertical'
+    body: str                 # simulated model name (walker_sim model:=), e.g. 'torso'
+    model: str                # dotted module path of the model
+    problem: str              # dotted module path of the DP problem
+    state_names: tuple        # Poincare state at TOP, in table order
+    action_names: tuple       # actions, in table order
+    policy_dir: str           # folder under policies/
+    summary: str              # one line for --help texts
+
+    def model_module(self) -> ModuleType:
+        """The model module (params, dynamics, step map, simulator hooks)."""
+        return importlib.import_module(self.model)
+
+    def problem_module(self) -> ModuleType:
+        """The DP problem module (imported on first use)."""
+        return importlib.import_module(self.problem)
+
+
+_STATE_PLANAR = ("pitch_rate",)
+_STATE_TORSO = ("pitch_rate", "torso_angle")
+_STATE_ROLL = ("pitch_rate", "roll", "roll_rate")
+
+#: Every walker, in the order tools list them.
+WALKERS: dict[str, Walker] = {w.name: w for w in (
+    Walker("planar", "planar", "walker_sim.models.planar", "walker_dp_controller.problems.planar",
+           _STATE_PLANAR, ("step_angle", "ankle_torque"), "planar",
+           "planar compass gait (paper Section III)"),
+    Walker("torso", "torso", "walker_sim.models.torso", "walker_dp_controller.problems.torso",
+           _STATE_TORSO, ("step_angle", "ankle_torque", "torso_target"), "torso",
+           "planar walker with a torso, torso target used (Section V)"),
+    Walker("torso-vertical", "torso", "walker_sim.models.torso", "walker_dp_controller.problems.torso",
+           _STATE_TORSO, ("step_angle", "ankle_torque", "torso_target"), "torso_vertical",
+           "walker with a torso held vertical (Fig. 10's comparison)"),
+    Walker("roll", "roll", "walker_sim.models.roll", "walker_dp_controller.problems.roll",
+           _STATE_ROLL, ("step_angle", "ankle_torque", "step_roll"), "roll",
+           "3D compass gait with roll (Section IV)"),
+)}
+
+
+def names() -> tuple:
+    """Every walker name (policy sets, ``--model`` choices)."""
+    return tuple(WALKERS)
+
+
+def bodies() -> tuple:
+    """The simulated bodies (``walker_sim model:=`` choices), in registry order."""
+    return tuple(dict.fromkeys(w.body for w in WALKERS.values()))
+
+
+def get(name: str) -> Walker:
+    """The walker named ``name``; ValueError naming the choices otherwise."""
+    try:
+        return WALKERS[name]
+    except KeyError:
+        raise ValueError(f"unknown model {name!r}; choose one of: {', '.join(WALKERS)}") from None
+
+
+def body_of(name: str) -> str:
+    """The simulated body a policy set drives (``torso-vertical`` -> ``torso``)."""
+    return get(name).body
+
+
+def walkers_of_body(body: str) -> tuple:
+    """The walkers (policy sets) that run on one simulated body."""
+    return tuple(w.name for w in WALKERS.values() if w.body == body)
