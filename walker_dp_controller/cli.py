@@ -20,16 +20,7 @@ import math
 import sys
 from pathlib import Path
 
-EXIT_BAD_INPUT = 2
-EXIT_FAILED = 1
-
-
-class CliError(Exception):
-    """A user-facing error: printed as ``walker_dp: error: ...`` with a non-zero exit."""
-
-    def __init__(self, message, code=EXIT_BAD_INPUT):
-        super().__init__(message)
-        self.code = code
+from .cli_support import EXIT_BAD_INPUT, EXIT_FAILED, CliError, load_library, write_report  # noqa: F401
 
 
 def _floats(text: str) -> list:
@@ -87,14 +78,8 @@ def _problem(args):
 
 
 def _library(args):
-    from .paths import default_policy_dir
-    from .policy import PolicyFileError, PolicyLibrary
     _check_model(args)
-    directory = Path(args.policies) if args.policies else default_policy_dir(args.model)
-    try:
-        return PolicyLibrary.load(directory)
-    except PolicyFileError as e:
-        raise CliError(f"cannot load policies: {e}", EXIT_FAILED) from None
+    return load_library(args.model, args.policies)
 
 
 def cmd_solve(args):
@@ -341,16 +326,6 @@ def _robustness_report(args) -> int:
     text = rb.format_report(results, spec, time.perf_counter() - t0, command,
                             **({"figure_prefix": fig_kw["prefix"]} if vertical else {}))
     return write_report(out, text, written)
-
-
-def write_report(out: Path, text: str, figures=()) -> int:
-    """Write a generated markdown report and say what was written (its figures first)."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
-    for w in figures:
-        print(f"wrote {w}")
-    print(f"wrote {out}")
-    return 0
 
 
 def cmd_sweep(args):
