@@ -1,0 +1,1 @@
+"""Offline analyses of the policies: figures, comparisons, closed loops, robustness."""
