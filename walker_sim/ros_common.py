@@ -1,0 +1,159 @@
+"""ROS helpers every walker node shares: the topics' QoS, the start gate's
+subscriber check, the SIGINT/SIGTERM flag and the spin-until-shutdown ``main``.
+
+It sits below both packages (``walker_sim`` and ``walker_dp_controller`` import
+it; it imports neither), so that no simulator module depends on the controller.
+
+Signals: rclpy's own handlers shut the context down from inside the signal,
+under a callback that may be publishing ("publisher's context is invalid"),
+and before a node could publish its final status.  So :func:`init` installs
+handlers that only set a :class:`ShutdownFlag`, and :func:`spin` runs the
+executor in short slices that check it.  (An exception raised from a signal
+handler could land inside the executor's conversion of a message to Python
+and surface as a RuntimeError instead.)
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from .ros_msgs import TOPIC_QOS
+
+#: s of one executor slice: how quickly a signal is noticed
+SPIN_SLICE_S = 0.1
+#: the name ROS reports for a node it has not learnt the name of yet
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+
+
+def qos_profile(topic: str, depth: int | None = None) -> QoSProfile:
+    """The QoS of a walker topic (see ``ros_msgs.TOPIC_QOS``); ``depth`` overrides the history."""
+    d, latched = TOPIC_QOS[topic]
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth or d,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                      else DurabilityPolicy.VOLATILE)
+
+
+def subscribed_to_all(node: Node, publishers) -> list:
+    """Names of the other nodes that subscribe to the topics of all ``publishers``.
+
+    A publisher that no subscription has matched yet means none; nodes whose
+    name is not known yet do not count.  (A node appears here once this
+    node's participant has discovered its subscriptions, which is when the
+    publishers match them.)
+    """
+    if not all(pub.get_subscription_count() > 0 for pub in publishers):
+        return []
+    me = (node.get_namespace(), node.get_name())
+    common = None
+    for pub in publishers:
+        subs = {(i.node_namespace, i.node_name) for i in
+                node.get_subscriptions_info_by_topic(pub.topic_name)
+                if i.node_name != UNKNOWN_NODE} - {me}
+        common = subs if common is None else common & subs
+        if not common:
+            return []
+    return [ns.rstrip("/") + "/" + name for ns, name in sorted(common)]
+
+
+class ShutdownFlag:
+    """Set by SIGINT/SIGTERM once :meth:`install` ran; only a flag, checked between slices."""
+
+    def __init__(self):
+        self._event = threading.Event()
+        self.signum: int | None = None     # the signal that set it, if one did
+
+    def install(self, signums=(signal.SIGINT, signal.SIGTERM)) -> "ShutdownFlag":
+        """Make each of ``signums`` set this flag (main thread only); returns self."""
+        for s in signums:
+            signal.signal(s, self._on_signal)
+        return self
+
+    def _on_signal(self, signum, _frame) -> None:
+        self.signum = signum
+        self._event.set()
+
+    def set(self) -> None:
+        self._event.set()
+
+    def is_set(self) -> bool:
+        return self._event.is_set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        return self._event.wait(timeout)
+
+
+def init(args=None) -> ShutdownFlag:
+    """``rclpy.init`` without rclpy's signal handlers; SIGINT/SIGTERM set the returned flag."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    return ShutdownFlag().install()
+
+
+def make_executor():
+    """The executor the walker nodes spin: the EventsExecutor, about half the callback
+    latency of the SingleThreadedExecutor (its spin() never returns on Jazzy, so it
+    is spun in slices)."""
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor()
+
+
+def spin(node: Node, flag: ShutdownFlag, *, executor=None, until=None,
+         slice_s: float = SPIN_SLICE_S) -> None:
+    """Spin ``node`` in ``slice_s`` slices until the flag is set, the context ends
+    or ``until()`` is true.  A given ``executor`` must already hold the node."""
+    if executor is None:
+        executor = make_executor()
+        executor.add_node(node)
+    while rclpy.ok() and not flag.is_set() and not (until is not None and until()):
+        executor.spin_once(timeout_sec=slice_s)
+
+
+def run_node(make_node, logger_name: str, *, args=None, errors=(), error_rc: int = 2,
+             describe=str, switch_interval: float | None = None) -> int:
+    """Run one node until SIGINT/SIGTERM: the ``main`` of the walker nodes.
+
+    ``make_node()`` builds the node.  A node with ``start()`` has it called
+    before spinning and ``stop()`` after (in ``finally``); a node whose
+    ``failed`` attribute turns true ends the spin with exit status 1.  An
+    exception of a type in ``errors`` raised while building or running is
+    logged as ``cannot start: <describe(e)>`` and gives ``error_rc``.
+    KeyboardInterrupt and ExternalShutdownException end the run quietly
+    (status 0).  ``switch_interval`` (s), if given, is set with
+    ``sys.setswitchinterval`` first.
+    """
+    if switch_interval is not None:
+        sys.setswitchinterval(switch_interval)
+    flag = init(args)
+    node = None
+    rc = 0
+    try:
+        node = make_node()
+        executor = make_executor()
+        executor.add_node(node)
+        if hasattr(node, "start"):
+            node.start()
+        spin(node, flag, executor=executor, until=lambda: getattr(node, "failed", False))
+        if getattr(node, "failed", False):
+            rc = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except tuple(errors) as e:
+        rclpy.logging.get_logger(logger_name).error(f"cannot start: {describe(e)}")
+        rc = error_rc
+    finally:
+        if node is not None:
+            if hasattr(node, "stop"):
+                try:
+                    node.stop()
+                except KeyboardInterrupt:
+                    pass
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return rc
