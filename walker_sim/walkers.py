@@ -27,6 +27,36 @@ from types import ModuleType
 
 
 @dataclass(frozen=True)
+class RosFields:
+    """What the ROS nodes carry for one simulated body (``docs/ros_interface.md``).
+
+    The defaults are the planar walker's.
+    """
+
+    hip_joints: tuple = ("stance_pitch", "hip_pitch", "hip_x", "hip_z")   # hip_state entries
+    top_joints: tuple = ("stance_pitch", "step_index")                      # top entries
+    top_extra: str = ""            # simulator attribute: (angle, rate) at TOP of top_joints[2]
+    command_extras: tuple = ()     # step_command entries taken beyond hip_pitch and the torque
+    status_extras: tuple = ()      # (status key, simulator attribute) pairs, printed %.6f
+    initial: tuple = ()            # walker_sim parameters of the TOP 0 state beyond the pitch rate
+    terrain: bool = False          # takes the random terrain (terrain_amplitude)
+    can_stand: bool = False        # stops and stands on the 1 ms standing law (stand_law)
+
+
+_ROS_PLANAR = RosFields(terrain=True, can_stand=True)
+_ROS_TORSO = RosFields(hip_joints=RosFields.hip_joints + ("torso_pitch",),
+                       top_joints=RosFields.top_joints + ("torso_pitch",), top_extra="last_top_torso",
+                       command_extras=("torso_pitch",),
+                       status_extras=(("torso_target", "torso_target"), ("torso_pitch", "psi")))
+_ROS_ROLL = RosFields(hip_joints=RosFields.hip_joints + ("stance_roll", "hip_roll", "hip_y"),
+                      top_joints=RosFields.top_joints + ("stance_roll",), top_extra="last_top_roll",
+                      command_extras=("hip_roll",),
+                      status_extras=(("step_roll", "step_roll"), ("stance_roll", "phi"),
+                                     ("stance_roll_rate", "rho")),
+                      initial=("initial_roll", "initial_roll_rate"))
+
+
+@dataclass(frozen=True)
 class Walker:
     """One registered walker (policy set) and where its pieces live."""
 
@@ -38,6 +68,7 @@ class Walker:
     action_names: tuple       # actions, in table order
     policy_dir: str           # folder under policies/
     summary: str              # one line for --help texts
+    ros: RosFields = RosFields()   # the ROS nodes' per-body fields (one constant per body)
 
     def model_module(self) -> ModuleType:
         """The model module (params, dynamics, step map, simulator hooks)."""
@@ -56,16 +87,16 @@ _STATE_ROLL = ("pitch_rate", "roll", "roll_rate")
 WALKERS: dict[str, Walker] = {w.name: w for w in (
     Walker("planar", "planar", "walker_sim.models.planar", "walker_dp_controller.problems.planar",
            _STATE_PLANAR, ("step_angle", "ankle_torque"), "planar",
-           "planar compass gait (paper Section III)"),
+           "planar compass gait (paper Section III)", ros=_ROS_PLANAR),
     Walker("torso", "torso", "walker_sim.models.torso", "walker_dp_controller.problems.torso",
            _STATE_TORSO, ("step_angle", "ankle_torque", "torso_target"), "torso",
-           "planar walker with a torso, torso target used (Section V)"),
+           "planar walker with a torso, torso target used (Section V)", ros=_ROS_TORSO),
     Walker("torso-vertical", "torso", "walker_sim.models.torso", "walker_dp_controller.problems.torso",
            _STATE_TORSO, ("step_angle", "ankle_torque", "torso_target"), "torso_vertical",
-           "walker with a torso held vertical (Fig. 10's comparison)"),
+           "walker with a torso held vertical (Fig. 10's comparison)", ros=_ROS_TORSO),
     Walker("roll", "roll", "walker_sim.models.roll", "walker_dp_controller.problems.roll",
            _STATE_ROLL, ("step_angle", "ankle_torque", "step_roll"), "roll",
-           "3D compass gait with roll (Section IV)"),
+           "3D compass gait with roll (Section IV)", ros=_ROS_ROLL),
 )}
 
 
@@ -90,6 +121,14 @@ def get(name: str) -> Walker:
 def body_of(name: str) -> str:
     """The simulated body a policy set drives (``torso-vertical`` -> ``torso``)."""
     return get(name).body
+
+
+def ros_fields(body: str) -> RosFields:
+    """The ROS fields of a simulated body; ValueError naming the bodies otherwise."""
+    for w in WALKERS.values():
+        if w.body == body:
+            return w.ros
+    raise ValueError(f"unknown model {body!r}; choose one of: {', '.join(bodies())}")
 
 
 def walkers_of_body(body: str) -> tuple:
