@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from walker_sim.models import planar
+from walker_sim.standing_table import TorqueTable
 from .dp.grid import Grid
 from .dp.solver import SolverOptions, build_table, solve
 from .policy import PolicyTable
@@ -114,34 +115,21 @@ def load_standing_law(directory=None, p: planar.PlanarParams = planar.PlanarPara
     return StandingLaw(table, p)
 
 
-class StandingLaw:
-    """1 ms ankle-torque law from a standing PolicyTable (interpolated, saturated)."""
+class StandingLaw(TorqueTable):
+    """1 ms ankle-torque law from a standing PolicyTable (interpolated, saturated).
+
+    The 1 ms lookup is :class:`walker_sim.standing_table.TorqueTable`'s; this
+    adds the cost-to-go (:meth:`value`, :meth:`contains`) the stopping step scores with.
+    """
 
     def __init__(self, table: PolicyTable, p: planar.PlanarParams = planar.PlanarParams()):
+        th, om = table.state_axes
+        super().__init__(th, om, table.actions["ankle_torque"], p.max_ankle_torque)
         self.table = table
         self.params = p
         self._grid = table.grid
-        self._tau = table.actions["ankle_torque"].reshape(-1)
         self._value = table.value.reshape(-1)
         self.fail_cost = float(table.metadata.get("standing", {}).get("fail_cost", 1e3))
-        th, om = table.state_axes
-        if not (np.allclose(np.diff(th), th[1] - th[0]) and np.allclose(np.diff(om), om[1] - om[0])):
-            raise ValueError("the standing law needs uniform grid axes")
-        # scalar bilinear lookup on the uniform grid: this runs every 1 ms
-        self._th0, self._dth, self._nth = float(th[0]), float(th[1] - th[0]), th.size
-        self._om0, self._dom, self._nom = float(om[0]), float(om[1] - om[0]), om.size
-        self._rows = self._tau.reshape(th.size, om.size).tolist()
-
-    def __call__(self, theta: float, omega: float) -> float:
-        u = min(max((theta - self._th0) / self._dth, 0.0), self._nth - 1.000001)
-        v = min(max((omega - self._om0) / self._dom, 0.0), self._nom - 1.000001)
-        i, j = int(u), int(v)
-        fu, fv = u - i, v - j
-        r0, r1 = self._rows[i], self._rows[i + 1]
-        tau = ((1 - fu) * ((1 - fv) * r0[j] + fv * r0[j + 1])
-               + fu * ((1 - fv) * r1[j] + fv * r1[j + 1]))
-        lim = self.params.max_ankle_torque
-        return max(-lim, min(lim, tau))
 
     def value(self, theta, omega):
         pts = np.stack(np.broadcast_arrays(np.asarray(theta, float), np.asarray(omega, float)), axis=-1)
