@@ -43,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "test"))
 from ros_procs import Proc, exe, ros_env  # noqa: E402
 
 from walker_sim.ros_msgs import parse_counts  # noqa: E402
-from walker_sim.sim_node import qos_profile  # noqa: E402
+from walker_sim.ros_common import qos_profile  # noqa: E402
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 

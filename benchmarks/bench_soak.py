@@ -40,7 +40,7 @@ from ros_procs import Proc, exe, ros_env  # noqa: E402
 from walker_dp_controller.paths import default_policy_dir  # noqa: E402
 from walker_dp_controller.policy import PolicyLibrary  # noqa: E402
 from walker_sim.ros_msgs import parse_counts  # noqa: E402
-from walker_sim.sim_node import qos_profile  # noqa: E402
+from walker_sim.ros_common import qos_profile  # noqa: E402
 
 
 def rss_mib(pid: int) -> float:

@@ -20,7 +20,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from ros_procs import Probe, Proc, ros_env
-from walker_sim.sim_node import qos_profile
+from walker_sim.ros_common import qos_profile
 
 ROOT = Path(__file__).resolve().parent.parent
 SKIP = {".git", ".venv", "build", "install", "log", "bags", "test", "benchmarks", "docs",

@@ -25,7 +25,7 @@ from ros_procs import Probe, Proc, exe, joint, ros_env, stamp_ns, status_values
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 from walker_sim import ros_msgs as wire
-from walker_sim.sim_node import qos_profile
+from walker_sim.ros_common import qos_profile
 
 TOL = 0.03          # rad/s
 LIB = PolicyLibrary.load(default_policy_dir("planar"))
@@ -59,6 +59,37 @@ def test_step_command_parsing():
         wire.parse_step_command(0, names, [0.5, 0, 0, 0, 1.5], eff)
     top = wire.parse_top(5, *wire.top_values(3, 1.25))
     assert (top.stamp_ns, top.step, top.pitch_rate) == (5, 3, 1.25)
+
+
+def test_shutdown_flag_and_topic_qos():
+    import os
+    import signal
+
+    from rclpy.qos import DurabilityPolicy
+
+    from walker_sim.ros_common import ShutdownFlag
+    old = signal.getsignal(signal.SIGUSR1)
+    try:
+        flag = ShutdownFlag().install((signal.SIGUSR1,))
+        assert not flag.is_set()
+        os.kill(os.getpid(), signal.SIGUSR1)
+        assert flag.wait(5.0) and flag.signum == signal.SIGUSR1
+    finally:
+        signal.signal(signal.SIGUSR1, old)
+    assert qos_profile("top").durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert qos_profile("top", depth=1).depth == 1 and qos_profile("hip_state").depth == 20000
+
+
+def test_wire_layouts_are_the_registry_fields():
+    from walker_sim import walkers
+    assert wire.HIP_STATE_JOINTS == walkers.ros_fields("planar").hip_joints
+    assert wire.ROLL_TOP_JOINTS == walkers.get("roll").ros.top_joints
+    for body in walkers.bodies():
+        f = walkers.ros_fields(body)
+        assert f.hip_joints[:4] == wire.HIP_STATE_JOINTS and f.top_joints[:2] == wire.TOP_JOINTS
+        assert set(f.command_extras) <= set(wire.STEP_COMMAND_JOINTS)
+        assert bool(f.top_extra) == (len(f.top_joints) == 3)
+    assert walkers.get("torso-vertical").ros == walkers.ros_fields("torso")
 
 
 def test_speed_commands_choose_the_nearest_policy():

@@ -15,7 +15,7 @@ from std_msgs.msg import String
 from ros_procs import Proc, exe
 from test_ros_nodes import LIB, Walker, controller_proc, ros, settled_within, sim_proc  # noqa: F401
 from walker_sim.perturbations import Perturbations, ModelMismatch
-from walker_sim.sim_node import qos_profile
+from walker_sim.ros_common import qos_profile
 
 
 def events(box) -> list:

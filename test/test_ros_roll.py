@@ -16,7 +16,7 @@ from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_pro
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 from walker_sim import ros_msgs as wire
-from walker_sim.sim_node import qos_profile
+from walker_sim.ros_common import qos_profile
 
 ROLL = PolicyLibrary.load(default_policy_dir("roll"))
 

@@ -40,6 +40,8 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
+from walker_sim import walkers
+
 PAPER_SCHEDULE = (2.5, 1.0, 5.0, 0.75, 10.0, 2.5)
 _PREDICT_WITHIN_S = 4.0      # s: predict a step's end only this close to a switch (no step is longer)
 SETTLE_TOLERANCE = 0.03      # rad/s, TOP pitch rate band around the policy's equilibrium
@@ -262,7 +264,7 @@ class Run:
         from std_msgs.msg import String
 
         from walker_sim import ros_msgs as wire
-        from walker_sim.sim_node import qos_profile
+        from walker_sim.ros_common import qos_profile
 
         from .ros_msgs import SIM_MODEL_OF
 
@@ -448,7 +450,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fast", action="store_true",
                    help="lockstep: the sim runs as fast as the controller answers (capped by "
                         "--max-factor) instead of in real time (default: real time, about 30 s)")
-    p.add_argument("--model", default="planar", choices=["planar", "torso", "torso-vertical", "roll"],
+    p.add_argument("--model", default="planar", choices=walkers.names(),
                    help="policy set: planar, torso (torso used), torso-vertical (torso held "
                         "vertical; both run walker_sim model:=torso) or roll (3D, with roll; the "
                         "walk starts with a roll perturbation) (default planar)")
@@ -527,9 +529,8 @@ def walk(args, segments, leg_length: float, env: dict, bag_dir: Path, log_dir: P
     try:
         from .ros_msgs import SIM_MODEL_OF
         ros_sim = ["--ros-args", "-p", f"model:={SIM_MODEL_OF[args.model]}"]
-        if args.model == "roll":
-            ros_sim += ["-p", f"initial_roll:={args.initial_roll!r}",
-                        "-p", f"initial_roll_rate:={args.initial_roll_rate!r}"]
+        for name in walkers.get(args.model).ros.initial:   # the roll walker's TOP 0 roll state
+            ros_sim += ["-p", f"{name}:={getattr(args, name)!r}"]
         ros = ["--ros-args", "-p", f"model:={args.model}"]
         watchers = 2 if record else 1    # the recorder and this node
         if record:

@@ -15,27 +15,23 @@ error and a non-zero exit).  See ``docs/ros_interface.md``.
 from __future__ import annotations
 
 import math
-import signal
 import sys
-import threading
 import time
 
-import rclpy
 from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 from walker_sim import ros_msgs as wire
-from walker_sim.sim_node import qos_profile, subscribed_to_all
+from walker_sim import walkers
+from walker_sim.ros_common import qos_profile, run_node, subscribed_to_all
 
 from .control_laws import CONTROLLER_TYPES, SPEED_MODES, LawFactory
+from .modes import ModeMachine
 from .paths import default_policy_dir
 from .policy import PolicyFileError, PolicyLibrary
 from .ros_msgs import SIM_MODEL_OF, active_policy_json, choose_policy
@@ -59,7 +55,7 @@ class DpControllerNode(Node):
             type=ParameterType.PARAMETER_STRING, read_only=True,
             description="policy set: planar, torso (torso angle used), torso-vertical (torso "
                         "held vertical; both drive walker_sim model:=torso) or roll (3D, with roll)",
-            additional_constraints="one of: " + ", ".join(MODELS)))
+            additional_constraints="one of: " + ", ".join(walkers.names())))
         self.declare_parameter("policy_dir", "", ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, read_only=True,
             description="directory with index.json and the policy files; "
@@ -90,8 +86,9 @@ class DpControllerNode(Node):
                         "they get every command",
             integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
         self.model = self.get_parameter("model").value
-        if self.model not in MODELS:
-            raise ConfigError(f"model {self.model!r} is not supported; available: {', '.join(MODELS)}")
+        if self.model not in walkers.WALKERS:
+            raise ConfigError(f"model {self.model!r} is not supported; "
+                              f"available: {', '.join(walkers.names())}")
         if library is None:
             policy_dir = self.get_parameter("policy_dir").value or str(default_policy_dir(self.model))
             library = PolicyLibrary.load(policy_dir)
@@ -102,7 +99,8 @@ class DpControllerNode(Node):
             raise ConfigError(f"the policies are for model {library.model!r}, not {self.model!r}")
         self.library = library
         self._state_names = tuple(library.policies[0].state_names)
-        planar = self.model == "planar"
+        # the planar walker's extras: stopping and standing, the linear laws, the speed blend
+        planar = walkers.get(self.model).ros.can_stand
         kind = self.get_parameter("controller_type").value
         mode = self.get_parameter("speed_mode").value
         if not planar and (kind, mode) != ("dp", "nearest"):
@@ -118,7 +116,7 @@ class DpControllerNode(Node):
             from .standing import load_standing_law
             stand_dir = self.get_parameter("stand_policy_dir").value or None
             self._stand = load_standing_law(stand_dir)   # PolicyFileError: refused at start
-        self._mode = "walk"              # 'walk', 'stopping' (stop at the next TOP), 'standing'
+        self.modes = ModeMachine(can_stand=self._stand is not None)
         self._pub_cmd = self.create_publisher(JointState, "step_command", qos_profile("step_command"))
         if self._stand is not None:
             self._pub_stand = self.create_publisher(Float64MultiArray, "stand_law",
@@ -182,19 +180,19 @@ class DpControllerNode(Node):
             return
         self._last_top_ns = top.stamp_ns
         stand = None
-        if self._mode == "stopping":
+        if self.modes.wants_stopping_step:
             from .standing import stopping_step
             stand = stopping_step(top.pitch_rate, self._stand)
-        if stand is not None:
+        answer = self.modes.on_top(stand is not None)
+        if answer == "stand":
             names, pos, eff = wire.step_command_values(stand[0], stand[1], top.step)
             names, pos, eff = list(names) + ["stand"], pos + [1.0], eff + [0.0]
-            self._mode = "standing"
             self.get_logger().info(f"stopping step at TOP {top.step} ({top.pitch_rate:.3f} rad/s): "
                                    f"step angle {stand[0]:.2f} rad, torque {stand[1]:+.2f} N m; "
                                    f"then standing")
         else:
             # walking, or stopping but no single step reaches the standing basin: walk slowest
-            law = self._laws.law_for(0, self.library.speed_range[0]) if self._mode == "stopping" \
+            law = self._laws.law_for(0, self.library.speed_range[0]) if answer == "slowest" \
                 else self._policy
             acts = law.lookup(state)
             names, pos, eff = wire.step_command_values(
@@ -209,25 +207,22 @@ class DpControllerNode(Node):
 
     def _on_cmd_vel(self, msg: Twist) -> None:
         speed = msg.linear.x
-        if speed == 0.0 and self._stand is None:
+        act = self.modes.on_speed(speed)     # REP 103 twist of zero: stop and stand
+        if act.stop:
+            self.get_logger().info("cmd_vel 0: stopping at the next TOP, then standing")
+        if act.cannot_stand:
             self.get_logger().warning(
                 f"cmd_vel 0: stopping and standing is for the planar walker only; "
                 f"walking at the slowest {self.model} policy", throttle_duration_sec=1.0)
-        elif speed == 0.0:                   # REP 103 twist of zero: stop and stand
-            if self._mode == "walk":
-                self._mode = "stopping"
-                self.get_logger().info("cmd_vel 0: stopping at the next TOP, then standing")
-            return
-        if self._mode == "standing" and math.isfinite(speed):
+        if act.start:
             names, pos, eff = wire.start_command_values()
             m = JointState()
             m.header.stamp = self.get_clock().now().to_msg()
             m.name, m.position, m.effort = names, pos, eff
             self._pub_cmd.publish(m)
             self.get_logger().info(f"cmd_vel {speed:g} m/s: start walking from standing")
-        if math.isfinite(speed):
-            self._mode = "walk"
-        self._switch(speed)
+        if act.switch:
+            self._switch(speed)
 
     def _publish_stand_law(self) -> None:
         table = self._stand.table
@@ -279,34 +274,9 @@ class DpControllerNode(Node):
 
 def main(args=None) -> int:
     """Run the controller until SIGINT/SIGTERM; exit 1 if the policies cannot be loaded."""
-    # rclpy's own handlers shut the context down from the signal, under a callback
-    # that may be publishing ("publisher's context is invalid", exit 1): the signals
-    # set a flag instead, checked between the executor's slices, as in walker_sim
-    stop = threading.Event()
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, frame: stop.set())
-    node = None
-    rc = 0
-    try:
-        node = DpControllerNode()
-        # EventsExecutor: about half the TOP-to-command latency of rclpy.spin's
-        # SingleThreadedExecutor; its spin() never returns on Jazzy, so spin in slices
-        executor = EventsExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (PolicyFileError, ConfigError, InvalidParameterValueException,
-            InvalidParameterTypeException) as e:
-        rclpy.logging.get_logger("walker_dp_controller").error(f"cannot start: {e}")
-        rc = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return rc
+    return run_node(DpControllerNode, "walker_dp_controller", args=args, error_rc=1,
+                    errors=(PolicyFileError, ConfigError, InvalidParameterValueException,
+                            InvalidParameterTypeException))
 
 
 if __name__ == "__main__":

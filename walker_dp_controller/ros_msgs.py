@@ -11,9 +11,10 @@ import json
 import math
 from dataclasses import dataclass
 
+from walker_sim import walkers
 
-#: policy set (controller ``model``) -> the ``walker_sim`` model it drives
-SIM_MODEL_OF = {"planar": "planar", "torso": "torso", "torso-vertical": "torso", "roll": "roll"}
+#: policy set (controller ``model``) -> the ``walker_sim`` model it drives (from the registry)
+SIM_MODEL_OF = {name: walkers.body_of(name) for name in walkers.names()}
 
 
 @dataclass(frozen=True)

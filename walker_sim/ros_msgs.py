@@ -17,32 +17,35 @@ import math
 import struct
 from dataclasses import dataclass
 
+from . import walkers
+
 #: ``hip_state`` entries, in this order: position / velocity / effort
 #: stance_pitch: rad / rad/s / applied ankle torque N m;
 #: hip_pitch: swing leg relative to stance, rad / rad/s / 0;
 #: hip_x: forward hip position m / m/s / 0;  hip_z: hip height m / m/s / 0.
-HIP_STATE_JOINTS = ("stance_pitch", "hip_pitch", "hip_x", "hip_z")
 #: The walker with a torso adds torso_pitch: torso angle from vertical rad
 #: (+ leaning forward) / rad/s / the torso servo's hip torque on the torso N m.
-TORSO_HIP_STATE_JOINTS = HIP_STATE_JOINTS + ("torso_pitch",)
 #: The walker with roll adds stance_roll: stance leg roll rad (+ = hip right of the
 #: foot, REP 103) / rad/s / 0; hip_roll: the swing leg's roll hip angle rad / 0 / 0;
 #: hip_y: lateral hip position m (+ right) / m/s / 0.
-ROLL_HIP_STATE_JOINTS = HIP_STATE_JOINTS + ("stance_roll", "hip_roll", "hip_y")
 #: ``top`` entries: stance_pitch (position 0, velocity = TOP pitch rate rad/s),
 #: step_index (position = step index since start or reset); the walker with a
-#: torso adds torso_pitch (position = torso angle at TOP rad, velocity = its rate rad/s).
-TOP_JOINTS = ("stance_pitch", "step_index")
-TORSO_TOP_JOINTS = TOP_JOINTS + ("torso_pitch",)
-#: The walker with roll adds stance_roll (position = roll at TOP rad, velocity = roll rate rad/s).
-ROLL_TOP_JOINTS = TOP_JOINTS + ("stance_roll",)
-#: The step_command entries each model takes beyond hip_pitch and the ankle torque.
-MODEL_COMMAND_EXTRAS = {"planar": (), "torso": ("torso_pitch",), "roll": ("hip_roll",)}
+#: torso adds torso_pitch (position = torso angle at TOP rad, velocity = its rate rad/s),
+#: the walker with roll stance_roll (position = roll at TOP rad, velocity = roll rate rad/s).
+#: Each body's entries are its registry line's (:class:`walker_sim.walkers.RosFields`).
+HIP_STATE_JOINTS = walkers.ros_fields("planar").hip_joints
+TORSO_HIP_STATE_JOINTS = walkers.ros_fields("torso").hip_joints
+ROLL_HIP_STATE_JOINTS = walkers.ros_fields("roll").hip_joints
+TOP_JOINTS = walkers.ros_fields("planar").top_joints
+TORSO_TOP_JOINTS = walkers.ros_fields("torso").top_joints
+ROLL_TOP_JOINTS = walkers.ros_fields("roll").top_joints
 
 
 def hip_state_joints(model: str) -> tuple:
     """The ``hip_state`` entry names of a simulated model."""
-    return {"torso": TORSO_HIP_STATE_JOINTS, "roll": ROLL_HIP_STATE_JOINTS}.get(model, HIP_STATE_JOINTS)
+    return walkers.ros_fields(model).hip_joints
+
+
 #: ``step_command`` entries written by the controller (all carried in
 #: ``position`` except the torque, which is ``stance_pitch`` effort).
 STEP_COMMAND_JOINTS = ("hip_pitch", "stance_pitch", "hip_roll", "torso_pitch", "step_index")
@@ -167,22 +170,19 @@ def hip_state_values(hip, ankle_torque: float) -> tuple:
     return tuple(pos), tuple(vel), tuple(eff)
 
 
-def top_values(step: int, pitch_rate: float, torso=None, roll=None) -> tuple:
+def top_values(step: int, pitch_rate: float, extra=None, names=TOP_JOINTS) -> tuple:
     """(names, position, velocity) of a ``top`` message.
 
-    ``torso``: (angle rad, rate rad/s) of the torso at this TOP, for the
-    walker with a torso; ``roll``: (roll rad, roll rate rad/s) for the walker
-    with roll; None for the planar walker.
+    ``extra``: (angle rad, rate rad/s) at this TOP of the body's third entry
+    ``names[2]`` (the torso angle for the walker with a torso, the roll for
+    the walker with roll); None for the planar walker.
     """
-    if torso is not None:
-        angle, rate = torso
-        return (TORSO_TOP_JOINTS, [0.0, float(step), float(angle)],
-                [float(pitch_rate), 0.0, float(rate)])
-    if roll is not None:
-        angle, rate = roll
-        return (ROLL_TOP_JOINTS, [0.0, float(step), float(angle)],
-                [float(pitch_rate), 0.0, float(rate)])
-    return TOP_JOINTS, [0.0, float(step)], [float(pitch_rate), 0.0]
+    pos, vel = [0.0, float(step)], [float(pitch_rate), 0.0]
+    if extra is not None:
+        angle, rate = extra
+        pos.append(float(angle))
+        vel.append(float(rate))
+    return tuple(names), pos, vel
 
 
 class MessageError(ValueError):
@@ -278,8 +278,8 @@ def parse_step_command(stamp_ns: int, names, position, effort, model: str = "pla
 
     Only the form is checked here (entries present and finite); the ranges
     are the simulator's to check.  Entries the ``model`` does not take
-    (:data:`MODEL_COMMAND_EXTRAS`: ``hip_roll`` and ``torso_pitch`` for the
-    planar walker, ``hip_roll`` for the walker with a torso) must be absent or 0.
+    (beyond its registry ``command_extras``: ``hip_roll`` and ``torso_pitch``
+    for the planar walker, ``hip_roll`` for the walker with a torso) must be absent or 0.
     """
     pos = _table(names, position, "position")
     eff = _table(names, effort, "effort")
@@ -290,7 +290,7 @@ def parse_step_command(stamp_ns: int, names, position, effort, model: str = "pla
     step_index = _index(pos["step_index"], "step_index") if "step_index" in pos else None
     roll = _finite(pos.get("hip_roll", 0.0), "hip_roll")
     torso = _finite(pos.get("torso_pitch", 0.0), "torso_pitch")
-    extras = MODEL_COMMAND_EXTRAS.get(model, ())
+    extras = walkers.ros_fields(model).command_extras
     for name, value in (("hip_roll", roll), ("torso_pitch", torso)):
         if name not in extras and abs(value) > 1e-9:
             raise MessageError(f"the {model} model takes no {name} (got {value})")

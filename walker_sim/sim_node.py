@@ -5,7 +5,11 @@ parameters once, publishes the walker's state, answers ``~/reset``, and owns
 the timing.  The simulation runs in its own thread; the main thread runs the
 executor (the ``step_command`` subscription, the reset service and the
 parameter services).  Everything that touches the simulator or publishes
-holds one lock, so the callbacks and the loop never interleave.
+holds one lock, so the callbacks and the loop never interleave.  The
+decisions (the pacing deadlines, which command answers a TOP, the start gate,
+the status texts, the markers) are the pure classes of
+:mod:`walker_sim.sim_schedule`; the body's fields come from its registry line
+(:class:`walker_sim.walkers.RosFields`).
 
 Timing (``real_time_factor``):
 
@@ -25,24 +29,18 @@ See ``docs/ros_interface.md`` for the topics, parameters and services.
 from __future__ import annotations
 
 import json
-import math
-import signal
 import sys
+import math
 import threading
 import time
 
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Vector3Stamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -50,44 +48,27 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from . import perturbations as pert
-from . import ros_msgs
+from . import ros_msgs, walkers
 from .models.planar import PlanarParams
 from .models.roll import RollParams
 from .models.torso import TorsoParams
 from .roll_simulator import RollSimulator
+from .ros_common import qos_profile, run_node, subscribed_to_all
+from .sim_schedule import LEVEL, STALE, Pacer, StartGate, TopAnswers, markers_for, status_message
 from .simulator import TICK_NS, Simulator
+from .standing_table import TorqueTable
 from .torso_simulator import TorsoSimulator
 
-#: model name -> (parameters, simulator class)
-MODELS = {"planar": (PlanarParams, Simulator), "torso": (TorsoParams, TorsoSimulator),
-          "roll": (RollParams, RollSimulator)}
-
-
-def qos_profile(topic: str, depth: int | None = None) -> QoSProfile:
-    """The QoS of a walker topic (see ``ros_msgs.TOPIC_QOS``); ``depth`` overrides the history."""
-    d, latched = ros_msgs.TOPIC_QOS[topic]
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth or d,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
-                      else DurabilityPolicy.VOLATILE)
-
-
-LEVEL = {"walking": DiagnosticStatus.OK, "stopping": DiagnosticStatus.OK,
-         "balancing": DiagnosticStatus.OK, "standing": DiagnosticStatus.WARN,
-         "waiting": DiagnosticStatus.WARN, "stopped": DiagnosticStatus.WARN,
-         "fallen": DiagnosticStatus.ERROR}
-MESSAGE = {"walking": "walking", "stopping": "last step before standing",
-           "balancing": "standing on the 1 ms standing law (send a start command to walk)",
-           "standing": "waiting for command (standing)",
-           "waiting": "waiting for command", "stopped": "simulator stopped",
-           "fallen": "fallen; call ~/reset"}
+#: body -> (parameters, simulator class)
+SIMULATORS = {"planar": (PlanarParams, Simulator), "torso": (TorsoParams, TorsoSimulator),
+              "roll": (RollParams, RollSimulator)}
+_LEVEL = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}
 
 # The loop thread and the executor share the GIL: a short switch interval lets a
 # step_command callback run within ~0.2 ms instead of up to the default 5 ms.
 SWITCH_INTERVAL_S = 0.0002
 PUSH_LIMIT = 10.0              # N s: larger pushes are refused as malformed
 _RT_MARGIN_NS = 200_000        # wall time kept to finish a tick after waiting for a command
-_MAX_LAG_NS = 100_000_000      # paced loop behind by more than this: re-anchor, warn
 
 
 class ConfigError(Exception):
@@ -110,11 +91,13 @@ class SimNode(Node):
             type=ParameterType.PARAMETER_STRING, read_only=True,
             description="walker model to simulate: planar (compass gait), torso (with a torso) "
                         "or roll (3D compass gait with roll)",
-            additional_constraints="one of: " + ", ".join(MODELS)))
+            additional_constraints="one of: " + ", ".join(walkers.bodies())))
         self.model = self.get_parameter("model").value
-        if self.model not in MODELS:
-            raise ConfigError(f"model {self.model!r} is not supported; available: {', '.join(MODELS)}")
-        params_cls, sim_cls = MODELS[self.model]
+        if self.model not in walkers.bodies():
+            raise ConfigError(f"model {self.model!r} is not supported; "
+                              f"available: {', '.join(walkers.bodies())}")
+        self.fields = walkers.ros_fields(self.model)
+        params_cls, sim_cls = SIMULATORS[self.model]
         if simulator is not None and not isinstance(simulator, sim_cls):
             raise ConfigError(f"model {self.model!r} needs a {sim_cls.__name__}, "
                               f"got a {type(simulator).__name__}")
@@ -135,20 +118,14 @@ class SimNode(Node):
         marker_rate = g("marker_rate").value
         self._marker_period_ns = int(round(1e9 / marker_rate)) if marker_rate > 0 else 0
         self._wait_for = g("wait_for_subscribers").value
+        self._initial = {n: g(n).value for n in self.fields.initial}   # TOP 0 beyond the rate
         if simulator is not None:
             self.sim = simulator
-        elif self.model == "planar":
-            terrain = self.perturbations.terrain
-            self.sim = sim_cls(p, self._initial_rate, terrain=None if terrain.is_flat else terrain)
-        elif self.model == "roll":
-            self.sim = sim_cls(p, self._initial_rate, g("initial_roll").value,
-                               g("initial_roll_rate").value)
         else:
-            self.sim = sim_cls(p, self._initial_rate)
+            terrain = self.perturbations.terrain
+            kw = {"terrain": None if terrain.is_flat else terrain} if self.fields.terrain else {}
+            self.sim = sim_cls(p, self._initial_rate, *self._initial.values(), **kw)
         self._push_phase = g("push_phase").value
-        self._initial_roll = {n: g(n).value for n in ("initial_roll", "initial_roll_rate")}
-        self._torso = self.model == "torso"
-        self._roll = self.model == "roll"
         self._now = wall_clock
 
         self._pub_hip = self.create_publisher(JointState, "hip_state", qos_profile("hip_state"))
@@ -165,7 +142,7 @@ class SimNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_subscription(Vector3Stamped, "push", self._on_push, qos_profile("push"))
         self._pushes = 0                 # pushes applied
-        if self.model == "planar":
+        if self.fields.can_stand:
             # the 1 ms standing law, handed over by the controller (latched)
             # raw: the EventsExecutor's conversion of this nested message type to Python
             # failed now and then ("Unable to convert call argument"); bytes always arrive
@@ -176,7 +153,7 @@ class SimNode(Node):
         # ranges, types and read_only are enforced by rclpy from the descriptors
         self.add_post_set_parameters_callback(self._apply_parameters)
 
-        self._hip_cdr = ros_msgs.JointStateCdr(ros_msgs.hip_state_joints(self.model))
+        self._hip_cdr = ros_msgs.JointStateCdr(self.fields.hip_joints)
         self._top_msg = JointState()
         self._status_msg = DiagnosticStatus(name=self.get_fully_qualified_name(),
                                             hardware_id=f"dp_walker/{self.model}")
@@ -189,16 +166,9 @@ class SimNode(Node):
         self._episode = 0
         self._base_ns = 0                # node sim time of the episode's t = 0
         self._last_boundary_ns = 0       # node sim time of the last published boundary
-        self._anchor = None              # (wall ns, node sim ns) of the paced schedule
+        self._pacer = Pacer()
         self._state = ""
-        self._last_good = None           # set_action arguments of the last applied command
-        self._answered = False           # the latest TOP has its command
-        self._top_ns = 0                 # node sim time of the latest TOP
-        self._top_wall_ns = 0
-        self._waiting_warned = False
-        self._applied = self._rejected = self._timeouts = self._late = self._stale = 0
-        self._latency_us = -1             # wall time from publishing a TOP to its command
-        self._last_rejection = ""
+        self._answers = TopAnswers()
         self._status_dirty = False
         self._status_wall_ns = 0
         self._next_status_ns = 0
@@ -269,9 +239,9 @@ class SimNode(Node):
                                           "leg_length_scale", "torque_limit_scale")}
         nominal = {"terrain_amplitude": 0.0, "top_noise": 0.0, "mass_scale": 1.0,
                    "leg_length_scale": 1.0, "torque_limit_scale": 1.0}
-        if self.model != "roll" and (g("initial_roll").value or g("initial_roll_rate").value):
+        if not self.fields.initial and (g("initial_roll").value or g("initial_roll_rate").value):
             raise ConfigError("initial_roll and initial_roll_rate are for model roll only")
-        if self.model != "planar" and values["terrain_amplitude"] != nominal["terrain_amplitude"]:
+        if not self.fields.terrain and values["terrain_amplitude"] != nominal["terrain_amplitude"]:
             raise ConfigError(f"terrain_amplitude is implemented for the planar walker only: the "
                               f"{self.model} model's touchdown guard assumes flat ground")
         try:
@@ -287,14 +257,14 @@ class SimNode(Node):
             for prm in params:
                 if prm.name == "real_time_factor":
                     self._rtf = prm.value
-                    self._anchor = None
+                    self._pacer.restart()
                 elif prm.name == "lockstep_max_factor":
                     self._lockstep_max = prm.value
-                    self._anchor = None
+                    self._pacer.restart()
                 elif prm.name == "initial_pitch_rate":
                     self._initial_rate = prm.value
-                elif prm.name in ("initial_roll", "initial_roll_rate"):
-                    self._initial_roll[prm.name] = prm.value
+                elif prm.name in self._initial:
+                    self._initial[prm.name] = prm.value
                 elif prm.name == "command_timeout":
                     self._timeout_ns = int(prm.value * 1e9)
             self._cond.notify_all()
@@ -333,8 +303,6 @@ class SimNode(Node):
     # -- callbacks (executor thread) ------------------------------------------------
     def _on_stand_law(self, data: bytes) -> None:
         from rclpy.serialization import deserialize_message
-        from walker_dp_controller.policy import PolicyTable
-        from walker_dp_controller.standing import STAND_MODEL, StandingLaw
         try:
             msg = deserialize_message(data, Float64MultiArray)
         except Exception as e:  # noqa: BLE001 - any undecodable payload is refused the same way
@@ -345,9 +313,7 @@ class SimNode(Node):
         try:
             th, om, table = ros_msgs.parse_stand_law(dims, msg.layout.data_offset, msg.data,
                                                      self.sim.params.max_ankle_torque)
-            law = StandingLaw(PolicyTable(STAND_MODEL, 0.0, ("stance_pitch", "stance_pitch_rate"),
-                                          (th, om), ("ankle_torque",), {"ankle_torque": table},
-                                          value=table * 0.0), self.sim.params)
+            law = TorqueTable(th, om, table, self.sim.params.max_ankle_torque)
         except (ros_msgs.MessageError, ValueError) as e:
             with self._cond:
                 self._reject(f"stand_law ignored: {e}")
@@ -378,30 +344,15 @@ class SimNode(Node):
     def _offer(self, cmd: ros_msgs.StepCommand) -> None:
         """Apply a well-formed command if it answers the latest TOP (lock held)."""
         sim = self.sim
-        if sim.fallen:
-            return self._reject("step_command ignored: the walker has fallen; call ~/reset")
-        if self._base_ns <= cmd.stamp_ns < self._top_ns:
-            # an answer to an earlier TOP (late, or a late-joining controller answering
-            # the latched history of top): harmless, so not a warning
-            self._stale += 1
+        why = self._answers.vet(cmd, sim.step, self._base_ns, sim.fallen, self.fields.can_stand,
+                                self._stand_law is not None)
+        if why == STALE:      # harmless, so not a warning
             self.get_logger().debug(f"stale step_command for {cmd.stamp_ns * 1e-9:.6f} s ignored")
             return
-        if cmd.stamp_ns != self._top_ns:
-            return self._reject(f"step_command ignored: stamp {cmd.stamp_ns * 1e-9:.6f} s answers "
-                                f"no TOP (latest TOP: step {sim.step} at "
-                                f"{self._top_ns * 1e-9:.6f} s)")
-        if cmd.step_index is not None and cmd.step_index != sim.step:
-            return self._reject(f"step_command ignored: step_index {cmd.step_index} does not match "
-                                f"the TOP at that stamp (step {sim.step})")
-        if self._answered:
-            return self._reject(f"step_command ignored: TOP {sim.step} was already answered")
-        if cmd.stand and self.model != "planar":
-            return self._reject("stand step_command ignored: stopping and standing is only "
-                                "available for the planar walker")
-        if cmd.stand and self._stand_law is None:
-            return self._reject("stand step_command ignored: no stand_law received yet")
-        action = (cmd.step_angle, cmd.ankle_torque) + ((cmd.torso_pitch,) if self._torso else ()) \
-            + ((cmd.lateral_step_angle,) if self._roll else ())
+        if why is not None:
+            return self._reject(why)
+        extra = {"torso_pitch": cmd.torso_pitch, "hip_roll": cmd.lateral_step_angle}
+        action = (cmd.step_angle, cmd.ankle_torque) + tuple(extra[n] for n in self.fields.command_extras)
         if not self.perturbations.mismatch.is_nominal:
             # the simulated ankle saturates at its (scaled) limit instead of refusing
             action = pert.saturate_action(cmd.step_angle, cmd.ankle_torque, sim.params) + action[2:]
@@ -412,12 +363,8 @@ class SimNode(Node):
                 sim.set_action(*action)
         except ValueError as e:
             return self._reject(f"step_command ignored, last good command kept: {e}")
-        self._last_good = action
-        self._answered = True
-        self._applied += 1
-        self._latency_us = (self._now() - self._top_wall_ns) // 1000
-        if self.sim_time_ns != self._top_ns:
-            self._late += 1           # paced: the sim had moved on with the previous action
+        # late: paced, the sim had moved on with the previous action
+        self._answers.accept(action, self._now(), late=self.sim_time_ns != self._answers.top_ns)
         want = "stopping" if cmd.stand else "walking"
         if self._state != want:
             self._set_state(want)
@@ -460,8 +407,7 @@ class SimNode(Node):
         self._count(self._pub_pert)
 
     def _reject(self, reason: str) -> None:
-        self._rejected += 1
-        self._last_rejection = reason
+        self._answers.reject(reason)
         self._status_dirty = True
         self.get_logger().warning(reason, throttle_duration_sec=1.0)
 
@@ -501,16 +447,13 @@ class SimNode(Node):
 
     def _publish_top(self) -> None:
         t = self.sim_time_ns
-        self._top_ns = t
-        self._top_wall_ns = self._now()
-        self._answered = False
-        self._waiting_warned = False
+        self._answers.new_top(t, self._now())
         rate = self.sim.last_top_rate
         if self.perturbations.noise.sigma > 0.0:
             rate = self.perturbations.observe(self.sim.step, rate, self.sim.params.max_pitch_rate)
-        names, pos, vel = ros_msgs.top_values(self.sim.step, rate,
-                                              self.sim.last_top_torso if self._torso else None,
-                                              self.sim.last_top_roll if self._roll else None)
+        f = self.fields
+        names, pos, vel = ros_msgs.top_values(self.sim.step, rate, getattr(self.sim, f.top_extra)
+                                              if f.top_extra else None, f.top_joints)
         m = self._top_msg
         m.header.stamp = _stamp(t)
         m.name, m.position, m.velocity = list(names), pos, vel
@@ -529,62 +472,42 @@ class SimNode(Node):
         self._status_dirty = False
         self._count(self._pub_status)     # this message counts itself
         m = self._status_msg
-        m.level = LEVEL[self._state]
-        m.message = MESSAGE[self._state] if self._state != "fallen" else \
-            f"fallen ({sim.fall_reason}) at step {sim.step}; call ~/reset"
+        m.level = _LEVEL[LEVEL[self._state]]
+        m.message = status_message(self._state, sim.fall_reason, sim.step)
         pairs = ros_msgs.status_values(
             self._state, sim.step, t, sim.fallen, sim.fall_reason, self.model, sim.last_top_rate,
             self.counts, extra={
                 "real_time_factor": self._rtf,
                 "step_angle": f"{sim.step_angle:.6f}", "ankle_torque": f"{sim.ankle_torque:.6f}",
-                "commands_applied": self._applied, "commands_late": self._late,
-                "commands_stale": self._stale, "commands_rejected": self._rejected,
-                "command_timeouts": self._timeouts,
-                "command_latency_us": self._latency_us, "last_rejection": self._last_rejection,
-                "pushes_applied": self._pushes,
+                **self._answers.counters(), "pushes_applied": self._pushes,
                 "mode": sim.mode, "stance_pitch": f"{sim.theta:.6f}",
                 "stance_pitch_rate": f"{sim.omega:.6f}",
-                **({"torso_target": f"{sim.torso_target:.6f}", "torso_pitch": f"{sim.psi:.6f}"}
-                   if self._torso else {}),
-                **({"step_roll": f"{sim.step_roll:.6f}", "stance_roll": f"{sim.phi:.6f}",
-                    "stance_roll_rate": f"{sim.rho:.6f}"} if self._roll else {})})
+                **{key: f"{getattr(sim, attr):.6f}" for key, attr in self.fields.status_extras}})
         m.values = [KeyValue(key=k, value=v) for k, v in pairs]
         self._pub_status.publish(m)
 
     def _make_markers(self) -> MarkerArray:
-        def marker(i, ns, kind, rgb, scale):
-            mk = Marker(ns=ns, id=i, type=kind, action=Marker.ADD)
+        markers = []
+        for i, ns, kind, rgb, scale, _ in markers_for("torso_pitch" in self.fields.hip_joints):
+            mk = Marker(ns=ns, id=i, type=getattr(Marker, kind), action=Marker.ADD)
             mk.header.frame_id = "world"
             mk.pose.orientation.w = 1.0
             mk.scale.x = mk.scale.y = mk.scale.z = scale
             mk.color.r, mk.color.g, mk.color.b = rgb
             mk.color.a = 1.0
-            return mk
-        markers = [
-            marker(0, "stance_leg", Marker.LINE_STRIP, (0.85, 0.1, 0.1), 0.03),
-            marker(1, "swing_leg", Marker.LINE_STRIP, (0.1, 0.3, 0.85), 0.03),
-            marker(2, "hip", Marker.SPHERE, (0.2, 0.2, 0.2), 0.12),
-            marker(3, "ground", Marker.LINE_STRIP, (0.4, 0.4, 0.4), 0.01),
-            marker(4, "ground_ticks", Marker.LINE_LIST, (0.4, 0.4, 0.4), 0.01),
-        ]
-        if self._torso:
-            markers.append(marker(5, "torso", Marker.LINE_STRIP, (0.1, 0.6, 0.2), 0.04))
+            markers.append(mk)
         return MarkerArray(markers=markers)
 
     def _publish_markers(self, hip, t: int) -> None:
         fig = ros_msgs.stick_figure(hip, self.sim.params.leg_length,
                                     torso_length=getattr(self.sim.params, "torso_length", 0.0))
         stamp = _stamp(t)
-        stance, swing, hip_mk, ground, ticks = self._markers.markers[:5]
-        if self._torso:
-            self._markers.markers[5].points = [Point(x=x, z=z) for x, z in fig["torso"]]
-        for mk in self._markers.markers:
+        for mk, spec in zip(self._markers.markers, markers_for(True)):
             mk.header.stamp = stamp
-        stance.points = [Point(x=x, z=z) for x, z in fig["stance"]]
-        swing.points = [Point(x=x, z=z) for x, z in fig["swing"]]
-        hip_mk.pose.position.x, hip_mk.pose.position.z = fig["hip"]
-        ground.points = [Point(x=x, z=z) for x, z in fig["ground"]]
-        ticks.points = [Point(x=x, z=z) for x, z in fig["ticks"]]
+            if spec[5] == "hip":
+                mk.pose.position.x, mk.pose.position.z = fig["hip"]
+            else:
+                mk.points = [Point(x=x, z=z) for x, z in fig[spec[5]]]
         self._pub_markers.publish(self._markers)
         self._count(self._pub_markers)
 
@@ -592,16 +515,12 @@ class SimNode(Node):
     def _begin_episode(self, reset: bool) -> None:
         """Sim at TOP 0 (standing or initial_pitch_rate); publish its state (lock held)."""
         if reset:
-            if self._roll:
-                self.sim.reset(self._initial_rate, self._initial_roll["initial_roll"],
-                               self._initial_roll["initial_roll_rate"])
-            else:
-                self.sim.reset(self._initial_rate)
+            self.sim.reset(self._initial_rate, *self._initial.values())
             self._pushes = 0
             # keep node sim time monotonic: the new episode starts 1 ms after the last boundary
             self._base_ns = self._last_boundary_ns + TICK_NS
             self._episode += 1
-        self._last_good = None
+        self._answers.last_good = None
         self._start_requested = False
         self._next_status_ns = self._base_ns      # status with the first boundary
         self._next_marker_ns = self._base_ns
@@ -655,7 +574,7 @@ class SimNode(Node):
                 sim.release_stand()
                 self._publish_top()          # the standing state is the next TOP
                 self._set_state("waiting")
-            if sim.awaiting_action and not self._answered and not sim.fallen:
+            if sim.awaiting_action and not self._answers.answered and not sim.fallen:
                 if not self._await_command(lockstep):
                     return False
             for ev in sim.advance():
@@ -689,11 +608,12 @@ class SimNode(Node):
         wait was interrupted (stop, reset, mode change).
         """
         episode = self._episode
+        ans = self._answers
         if not lockstep:
-            waited = self._now() - self._top_wall_ns
-            if waited > self._timeout_ns and not self._waiting_warned:
-                self._waiting_warned = True
-                self._timeouts += 1
+            waited = self._now() - ans.top_wall_ns
+            if waited > self._timeout_ns and not ans.waiting_warned:
+                ans.waiting_warned = True
+                ans.timeouts += 1
                 self.get_logger().warning(
                     f"no step_command for TOP {self.sim.step} within {self._timeout_ns * 1e-9:g} s; "
                     f"keeping the previous action")
@@ -701,26 +621,25 @@ class SimNode(Node):
                     self._set_state("waiting")
             until = (self._deadline(self.sim_time_ns // TICK_NS * TICK_NS + TICK_NS, self._rtf)
                      - _RT_MARGIN_NS)
-            while not self._answered and not self._stop and episode == self._episode:
+            while not ans.answered and not self._stop and episode == self._episode:
                 left = until - self._now()
                 if left <= 0:
                     break
                 self._cond.wait(left * 1e-9)
             return not self._stop and episode == self._episode and self._rtf > 0.0
-        deadline = self._top_wall_ns + self._timeout_ns
-        while not self._answered:
+        deadline = ans.top_wall_ns + self._timeout_ns
+        while not ans.answered:
             if self._stop or episode != self._episode or self._rtf > 0.0:
                 return False
             left = deadline - self._now()
             if left <= 0:
                 step = self.sim.step
-                self._timeouts += 1
-                if self._last_good is not None:
+                action = ans.time_out()
+                if action is not None:
                     self.get_logger().warning(
                         f"no step_command for TOP {step} within {self._timeout_ns * 1e-9:g} s; "
                         f"applying the last command")
-                    self.sim.set_action(*self._last_good)
-                    self._answered = True
+                    self.sim.set_action(*action)
                     self._publish_status()
                     return True
                 self.get_logger().warning(
@@ -739,23 +658,13 @@ class SimNode(Node):
             self._publish_status()
 
     def _deadline(self, node_ns: int, factor: float) -> int:
-        """Wall time (monotonic ns) at which boundary ``node_ns`` is due at ``factor`` x real time.
-
-        More than 100 ms behind, the schedule restarts from now (with a
-        warning when paced; in lockstep the waits at TOPs are expected).
-        """
-        now = self._now()
-        if self._anchor is None:
-            self._anchor = (now, node_ns)
-        wall0, node0 = self._anchor
-        due = wall0 + int((node_ns - node0) / factor)
-        if now - due > _MAX_LAG_NS:
-            if self._rtf > 0.0:
-                self.get_logger().warning(
-                    f"paced loop {(now - due) * 1e-6:.0f} ms behind the wall clock; re-anchoring",
-                    throttle_duration_sec=5.0)
-            self._anchor = (now, node_ns)
-            due = now
+        """Wall time (monotonic ns) at which boundary ``node_ns`` is due at ``factor`` x real time
+        (more than 100 ms behind, the schedule restarts from now, with a warning when paced;
+        in lockstep the waits at TOPs are expected)."""
+        due, behind = self._pacer.deadline(self._now(), node_ns, factor)
+        if behind and self._rtf > 0.0:
+            self.get_logger().warning(f"paced loop {behind * 1e-6:.0f} ms behind the wall clock; "
+                                      f"re-anchoring", throttle_duration_sec=5.0)
         return due
 
     def _wait_until(self, wall_ns: int) -> None:
@@ -771,16 +680,16 @@ class SimNode(Node):
 
     def _gate(self) -> bool:
         """Wait for ``wait_for_subscribers`` nodes on all the sim's topics; False if stopped first."""
-        next_log = 0.0
+        gate = StartGate(self._wait_for)
         while not self._stop:
             names = subscribed_to_all(self, self._pubs)
-            if len(names) >= self._wait_for:
+            decision = gate.poll(names, time.monotonic())
+            if decision == "start":
                 self.get_logger().info(f"{', '.join(names)} subscribe to every topic; starting")
                 return True
-            if time.monotonic() >= next_log:
+            if decision == "log":
                 self.get_logger().info(f"waiting for {self._wait_for} node(s) to subscribe to all "
                                        f"of {[pub.topic_name for pub in self._pubs]}")
-                next_log = time.monotonic() + 5.0
             with self._cond:
                 self._cond.wait(0.02)
         return False
@@ -801,7 +710,7 @@ class SimNode(Node):
             self.get_logger().warning(f"first messages not acknowledged within {timeout:g} s; "
                                       f"a subscriber may have missed them")
         with self._cond:
-            self._anchor = None            # paced: the schedule starts now
+            self._pacer.restart()          # paced: the schedule starts now
 
     def _await_acks(self, timeout: float) -> bool:
         """Wait (at most ``timeout`` s) until every reliable subscriber acknowledged everything."""
@@ -814,85 +723,23 @@ class SimNode(Node):
         return ok
 
 
-UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
-
-
-def subscribed_to_all(node: Node, publishers) -> list:
-    """Names of the other nodes that subscribe to the topics of all ``publishers``.
-
-    A publisher that no subscription has matched yet means none; nodes whose
-    name is not known yet do not count.  (A node appears here once this
-    node's participant has discovered its subscriptions, which is when the
-    publishers match them.)
-    """
-    if not all(pub.get_subscription_count() > 0 for pub in publishers):
-        return []
-    me = (node.get_namespace(), node.get_name())
-    common = None
-    for pub in publishers:
-        subs = {(i.node_namespace, i.node_name) for i in
-                node.get_subscriptions_info_by_topic(pub.topic_name)
-                if i.node_name != UNKNOWN_NODE} - {me}
-        common = subs if common is None else common & subs
-        if not common:
-            return []
-    return [ns.rstrip("/") + "/" + name for ns, name in sorted(common)]
-
-
 def _stamp(t_ns: int) -> Time:
     sec, nsec = ros_msgs.split_ns(t_ns)
     return Time(sec=sec, nanosec=nsec)
 
 
-_SHUTDOWN = threading.Event()
-
-
-def _request_shutdown(signum, frame):
-    # only a flag: an exception raised here could land inside the executor's
-    # conversion of a message to Python and surface as a RuntimeError instead
-    _SHUTDOWN.set()
+def _describe(e: Exception) -> str:
+    if isinstance(e, InvalidParameterTypeException):
+        return f"{e} (doubles need a decimal point, e.g. real_time_factor:=0.0)"
+    return str(e)
 
 
 def main(args=None) -> int:
     """Run the simulator node until SIGINT/SIGTERM; exit 0 after a clean stop."""
-    # rclpy's own signal handlers would shut the context down before the node
-    # could publish its final status, so SIGINT/SIGTERM set a flag here and the
-    # executor is spun in short slices that check it.
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, _request_shutdown)
-    signal.signal(signal.SIGINT, _request_shutdown)
-    node = None
-    rc = 0
-    try:
-        node = SimNode()
-        # EventsExecutor: about half the callback latency of the SingleThreadedExecutor
-        # (its spin() never returns on Jazzy, so it is spun in slices)
-        executor = EventsExecutor()
-        executor.add_node(node)
-        node.start()
-        while rclpy.ok() and not node.failed and not _SHUTDOWN.is_set():
-            executor.spin_once(timeout_sec=0.1)
-        if node.failed:
-            rc = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, InvalidParameterValueException) as e:
-        rclpy.logging.get_logger("walker_sim").error(f"cannot start: {e}")
-        rc = 2
-    except InvalidParameterTypeException as e:
-        rclpy.logging.get_logger("walker_sim").error(
-            f"cannot start: {e} (doubles need a decimal point, e.g. real_time_factor:=0.0)")
-        rc = 2
-    finally:
-        if node is not None:
-            try:
-                node.stop()
-            except KeyboardInterrupt:
-                pass
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return rc
+    # the flag, not rclpy's handlers: the node publishes its final status before shutdown
+    return run_node(SimNode, "walker_sim", args=args, switch_interval=SWITCH_INTERVAL_S,
+                    errors=(ConfigError, InvalidParameterValueException,
+                            InvalidParameterTypeException), error_rc=2, describe=_describe)
 
 
 if __name__ == "__main__":
