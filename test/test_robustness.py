@@ -1,13 +1,15 @@
-"""Robustness metrics of the planar walker's control laws and the `walker_dp robustness` report."""
+"""Robustness metrics of the planar walker's control laws (walker_dp_controller.analysis.robustness.planar)
+and the `walker_dp robustness` report of every walker, written by one scaffold."""
 import math
 import shutil
 
 import numpy as np
 import pytest
 
-from walker_dp_controller import robustness as rb
+from walker_dp_controller.analysis.robustness import core
+from walker_dp_controller.analysis.robustness import planar as rb
 from walker_dp_controller.cli import main
-from walker_dp_controller.compare import _iterate
+from walker_dp_controller.analysis.compare import _iterate
 from walker_dp_controller.control_laws import LawFactory
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary, file_sha256, write_index
@@ -140,7 +142,26 @@ def small_lib(tmp_path, lib):
     return d
 
 
-def test_cli_writes_the_report_and_figures(tmp_path, small_lib, capsys):
+@pytest.fixture
+def scaffold_spy(monkeypatch):
+    """Counts the reports and figures written by the scaffold's one writer (core.Report, core.Figures)."""
+    calls = {"text": 0, "figures": []}
+    text, save = core.Report.text, core.Figures.save
+
+    def spy_text(self, *a, **k):
+        calls["text"] += 1
+        return text(self, *a, **k)
+
+    def spy_save(self, fig, name, *a, **k):
+        calls["figures"].append(name)
+        return save(self, fig, name, *a, **k)
+
+    monkeypatch.setattr(core.Report, "text", spy_text)
+    monkeypatch.setattr(core.Figures, "save", spy_save)
+    return calls
+
+
+def test_cli_writes_the_report_and_figures(tmp_path, small_lib, capsys, scaffold_spy):
     out = tmp_path / "docs" / "robustness.md"
     rc = main(["robustness", "--model", "planar", "--policies", str(small_lib), "--out", str(out),
                "--quick", "--quiet", "--controllers", "dp,gain_scheduled"])
@@ -152,6 +173,8 @@ def test_cli_writes_the_report_and_figures(tmp_path, small_lib, capsys):
         png = tmp_path / "docs" / "figures" / f"robustness_{name}.png"
         assert png.stat().st_size > 5000 and f"figures/robustness_{name}.png" in text
     assert "wrote" in capsys.readouterr().out
+    # the scaffold's writer made the report and every figure
+    assert scaffold_spy["text"] == 1 and len(scaffold_spy["figures"]) == 5
 
 
 @pytest.mark.parametrize("argv, msg", [
@@ -174,9 +197,9 @@ def test_cli_refuses_bad_input(argv, msg, capsys, tmp_path):
     ("torso-vertical", ("robustness_torso_vertical_push", "robustness_torso_vertical_basin"),
      ("flat ground", "| 5 |")),
 ])
-def test_cli_writes_the_torso_and_roll_reports(model, figures, words, tmp_path, capsys):
+def test_cli_writes_the_torso_and_roll_reports(model, figures, words, tmp_path, capsys, scaffold_spy):
     """walker_dp robustness --model torso|roll on a one-policy library: the DP tables' report and
-    its two figures; the linear laws are planar only."""
+    its two figures, from the same scaffold writer as the planar report; the linear laws are planar only."""
     src = default_policy_dir(model)
     d = tmp_path / "pols"
     d.mkdir()
@@ -195,3 +218,4 @@ def test_cli_writes_the_torso_and_roll_reports(model, figures, words, tmp_path, 
         assert png.stat().st_size > 5000 and f"figures/{name}.png" in text
     assert f"walker_dp robustness --model {model} --quick" in text
     assert "wrote" in capsys.readouterr().out
+    assert scaffold_spy["text"] == 1 and scaffold_spy["figures"] == [f"{name}.png" for name in figures]

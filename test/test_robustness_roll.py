@@ -1,12 +1,12 @@
-"""Robustness metrics and report of the 3D walker with roll (walker_dp_controller.robustness_roll)."""
+"""Robustness metrics and report of the 3D walker with roll (walker_dp_controller.analysis.robustness.roll)."""
 import dataclasses
 
 import numpy as np
 import pytest
 
-from walker_dp_controller import robustness_roll as rr
-from walker_dp_controller.roll_cli import load_library
-from walker_dp_controller.roll_problem import policy_actions, run_roll
+from walker_dp_controller.analysis.robustness import roll as rr
+from walker_dp_controller.cli_support import load_library
+from walker_dp_controller.problems.roll import policy_actions, run_roll
 from walker_sim import perturbations as pert
 from walker_sim.models import roll
 
@@ -20,7 +20,7 @@ def _res(span):
 
 @pytest.fixture(scope="module")
 def lib():
-    return load_library()
+    return load_library("roll")
 
 
 @pytest.fixture(scope="module")

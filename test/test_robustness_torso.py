@@ -1,11 +1,11 @@
-"""Robustness metrics of the walker with a torso (walker_dp_controller.robustness_torso)."""
+"""Robustness metrics of the walker with a torso (walker_dp_controller.analysis.robustness.torso)."""
 import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from walker_dp_controller import robustness_torso as rt
+from walker_dp_controller.analysis.robustness import torso as rt
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 from walker_sim import perturbations as pert

@@ -9,7 +9,7 @@ or on a user's scheduler.
 
 Spec (YAML, see ``sweeps/paper_weights.yaml``)::
 
-    model: planar                    # a key of SWEEP_MODELS
+    model: planar                    # a registered walker with a sweep (SWEEP_MODELS)
     velocities: [0.75, 1.0, 2.5, 5.0, 10.0]   # desired v (m/s) solved in every cell
     schedule:                        # closed-loop settle test (default: Fig. 6)
       velocities: [2.5, 1.0, 5.0, 0.75, 10.0, 2.5]   # each must be in `velocities`
@@ -42,14 +42,16 @@ so ``velocity`` is best held fixed while ``torque`` and ``swing`` are swept.
 The torso weight (eq. 5) does not enter the planar cost; the torso models
 will add it to their own setting table.
 
-Extending: a model is a :class:`SweepModel` registered in ``SWEEP_MODELS``
-(its settings table, how a cell builds its transition table, solves and
-evaluates); a metric is a :class:`Metric` appended to the model's ``metrics``
-(it declares its columns, so the table header is known before any cell runs).
+Extending: the sweepable models are the registered walkers
+(:mod:`walker_sim.walkers`) whose body has a :class:`SweepModel` factory in
+``SWEEP_BODIES`` (its settings table, how a cell builds its transition
+table, solves and evaluates, from the walker's model and problem modules);
+a metric is a :class:`Metric` appended to the model's ``metrics`` (it
+declares its columns, so the table header is known before any cell runs).
 The torso and roll walkers are meant to plug in that way; this build ships the planar model, its four default metrics
 (``equilibria``, ``settle``, ``energy``, ``falls``) and the optional
 ``push`` metric (largest hip push recovered, from
-:mod:`walker_dp_controller.robustness`), chosen with ``metrics:`` in the spec.
+:mod:`walker_dp_controller.analysis.robustness.planar`), chosen with ``metrics:`` in the spec.
 
 Engine and results:
 
@@ -82,10 +84,13 @@ import time
 import uuid
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
+
+from walker_sim import walkers
 
 RESULTS_NAME = "results.csv"
 TIMINGS_NAME = "timings.csv"
@@ -172,6 +177,7 @@ class SweepModel:
     design: Callable
     default_metrics: tuple = ()   # names computed when a spec does not list `metrics`
     optional_metrics: dict = field(default_factory=dict)  # name -> () -> Metric or raises SweepError
+    unused: dict = field(default_factory=dict)  # setting names this model does not use -> why (the error says)
 
     def metric(self, name: str) -> Metric:
         for m in self.metrics:
@@ -224,25 +230,23 @@ def _split(values: dict, settings: dict) -> dict:
     return out
 
 
-def _planar_make(values: dict):
+def _planar_make(walker, values: dict):
     from .dp.costs import CostWeights
-    from walker_sim.models.planar import PlanarParams
-    from .problems import PlanarGridSpec, PlanarProblem
+    problems = walker.problem_module()
     g = _split(values, PLANAR_SETTINGS)
-    return PlanarProblem(params=PlanarParams(**g["params"]), grid=PlanarGridSpec(**g["grid"]),
-                         weights=CostWeights(**g["weights"]))
+    return problems.PlanarProblem(params=walker.model_module().PlanarParams(**g["params"]),
+                                  grid=problems.PlanarGridSpec(**g["grid"]), weights=CostWeights(**g["weights"]))
 
 
-def _planar_group(values: dict):
+def _planar_group(walker, values: dict):
     g = _split(values, PLANAR_SETTINGS)
-    return ("planar", tuple(sorted(g["params"].items())), tuple(sorted(g["grid"].items())))
+    return (walker.name, tuple(sorted(g["params"].items())), tuple(sorted(g["grid"].items())))
 
 
-def _planar_defaults() -> dict:
+def _planar_defaults(walker) -> dict:
     from .dp.costs import CostWeights
-    from walker_sim.models.planar import PlanarParams
-    from .problems import PlanarGridSpec
-    objs = {"weights": CostWeights(), "params": PlanarParams(), "grid": PlanarGridSpec()}
+    objs = {"weights": CostWeights(), "params": walker.model_module().PlanarParams(),
+            "grid": walker.problem_module().PlanarGridSpec()}
     return {s.name: getattr(objs[s.group], s.field) for s in PLANAR_SETTINGS.values()}
 
 
@@ -393,14 +397,14 @@ PLANAR_METRICS = [
 ]
 
 def _metric_push(ctx: CellContext):
-    """Largest hip push recovered from each policy's equilibrium (robustness.max_push).
+    """Largest hip push recovered from each policy's equilibrium (analysis.robustness.planar.max_push).
 
     A horizontal impulse (N s) at mid-stance of the first step, forward and
     backward; recovered = no fall and back within 0.03 rad/s of x* after 30
     steps (the protocol of ``walker_dp robustness``).  Per cell: the weakest
     policy's value.
     """
-    from . import robustness
+    from .analysis.robustness import planar as robustness
     rspec = robustness.RobustnessSpec()
     per_v, fwd, back = {}, [], []
     for v, pol in ctx.policies.items():
@@ -419,22 +423,27 @@ def _metric_push(ctx: CellContext):
 
 def _push_metric() -> Metric:
     try:
-        from . import robustness
+        from .analysis.robustness import planar as robustness
         robustness.max_push, robustness.RobustnessSpec  # noqa: B018 - the API this metric uses
     except (ImportError, AttributeError) as e:
-        raise SweepError(f"the push metric needs walker_dp_controller.robustness.max_push, which this "
-                         f"build lacks ({e}); leave `push` out of `metrics`") from None
+        raise SweepError(f"the push metric needs walker_dp_controller.analysis.robustness.planar.max_push, "
+                         f"which this build lacks ({e}); leave `push` out of `metrics`") from None
     return Metric("push", ("push_forward", "push_backward"), ("push_forward_min", "push_backward_min"),
                   _metric_push)
 
 
-SWEEP_MODELS = {
-    "planar": SweepModel("planar", PLANAR_SETTINGS, PLANAR_METRICS, _planar_make, _planar_group,
-                         _planar_defaults, _planar_design,
-                         default_metrics=("equilibria", "settle", "energy", "falls"),
-                         optional_metrics={"push": _push_metric}),
-}
-UNUSED_SETTINGS = {"planar": PLANAR_UNUSED}
+def _planar_model(walker) -> SweepModel:
+    """The sweep of a walker on the planar body (its params and problem modules from the registry)."""
+    return SweepModel(walker.name, PLANAR_SETTINGS, PLANAR_METRICS, partial(_planar_make, walker),
+                      partial(_planar_group, walker), partial(_planar_defaults, walker), _planar_design,
+                      default_metrics=("equilibria", "settle", "energy", "falls"),
+                      optional_metrics={"push": _push_metric}, unused=PLANAR_UNUSED)
+
+
+#: body (walker_sim model) -> SweepModel factory of a walker on it; the bodies that can be swept
+SWEEP_BODIES = {"planar": _planar_model}
+#: the sweepable walkers, in registry order
+SWEEP_MODELS = {w.name: SWEEP_BODIES[w.body](w) for w in walkers.WALKERS.values() if w.body in SWEEP_BODIES}
 
 
 def get_model(name: str) -> SweepModel:
@@ -465,7 +474,7 @@ def _num_list(value, what, positive=True):
 def _check_setting_name(model: SweepModel, name, where):
     if name in model.settings:
         return
-    why = UNUSED_SETTINGS.get(model.name, {}).get(name)
+    why = model.unused.get(name)
     if why:
         raise SweepError(f"{where} {name!r}: {why}")
     raise SweepError(f"unknown {where} {name!r} for model {model.name}; settings: {', '.join(model.settings)}")
@@ -479,7 +488,7 @@ def normalise_spec(raw) -> dict:
     extra = [k for k in raw if k not in SPEC_KEYS]
     if extra:
         raise SweepError(f"unknown spec key(s) {', '.join(map(str, extra))}; allowed: {', '.join(SPEC_KEYS)}")
-    model = get_model(raw.get("model", "planar"))
+    model = get_model(raw.get("model", next(iter(SWEEP_MODELS))))
     if "velocities" not in raw:
         raise SweepError("the spec needs `velocities:`, the desired velocities v (m/s) solved in every cell")
     vs = _num_list(raw["velocities"], "velocities")

@@ -1,0 +1,86 @@
+"""``walker_dp robustness``: basins, pushes, terrain, model mismatch and TOP noise of every policy.
+
+One scaffold (:mod:`.core`: spec, threshold scans, 1 ms loops, report
+writer, figures) and one metrics module per simulated body, found through
+the registry: walker ``name`` runs on body ``walkers.body_of(name)``, whose
+metrics are :mod:`walker_dp_controller.analysis.robustness.<body>`
+(:mod:`.planar`, :mod:`.torso`, :mod:`.roll`).  Walkers sharing a body share
+its metrics and differ by their policy folder (``torso-vertical``: the torso
+metrics on ``policies/torso_vertical``, its own report and figure names).
+
+A metrics module provides ``CONTROLLERS`` (the control laws it compares),
+``Spec`` (a :class:`.core.SpecBase` dataclass), ``evaluate(library,
+controllers, spec, progress)``, ``report_stem(walker)`` (the report's file
+stem and figure prefix), ``format_report(results, spec, seconds, command,
+stem)`` and ``write_figures(results, spec, out_dir, stem)``.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+import time
+from pathlib import Path
+from types import ModuleType
+
+from ...cli_support import CliError, check_model, load_library, write_report
+
+
+def metrics_module(model: str) -> ModuleType:
+    """The robustness metrics of walker ``model`` (its body's module); CliError if it has none."""
+    walker = check_model(model)
+    try:
+        return importlib.import_module(f"{__name__}.{walker.body}")
+    except ModuleNotFoundError as e:
+        if e.name != f"{__name__}.{walker.body}":
+            raise
+        raise CliError(f"walker_dp robustness has no metrics for the {model} walker "
+                       f"(no module {__name__}.{walker.body})") from None
+
+
+def default_out(model: str) -> Path:
+    """Where ``walker_dp robustness --model MODEL`` writes its report by default: ``docs/<stem>.md``."""
+    return Path("docs") / f"{metrics_module(model).report_stem(check_model(model))}.md"
+
+
+def _controllers(model: str, metrics: ModuleType, given) -> list:
+    allowed = metrics.CONTROLLERS
+    if len(allowed) == 1:
+        if given is not None and given != allowed[0]:
+            raise CliError(f"--controllers: the {model} walker has DP tables only (the linear laws "
+                           f"are for the planar walker); leave it out or give {allowed[0]}")
+        return list(allowed)
+    text = ",".join(allowed) if given is None else given
+    kinds = [k.strip() for k in text.split(",") if k.strip()]
+    if not kinds or any(k not in allowed for k in kinds):
+        raise CliError(f"--controllers takes a comma-separated subset of {', '.join(allowed)}; got {text!r}")
+    return kinds
+
+
+def run_command(args) -> int:
+    """``walker_dp robustness``: evaluate every policy (and controller), write the report and its figures.
+
+    ``args``: ``model``, ``policies`` (None: the shipped ones), ``out`` (None:
+    :func:`default_out`), ``controllers`` (None: all the walker has),
+    ``quick``, ``no_sim_check``, ``quiet``.  Bad input raises CliError.
+    """
+    walker = check_model(args.model)
+    metrics = metrics_module(args.model)
+    kinds = _controllers(args.model, metrics, args.controllers)
+    lib = load_library(args.model, args.policies)
+    spec = metrics.Spec.quick() if args.quick else metrics.Spec()
+    if args.no_sim_check:
+        spec = spec.without_sim_check()
+    stem = metrics.report_stem(walker)
+    out = Path(args.out) if args.out is not None else default_out(args.model)
+    t0 = time.perf_counter()
+
+    def progress(kind, v):
+        if not args.quiet:
+            at = "" if v is None else f" v={v:g}"     # the torso loop batches every policy at once
+            print(f"  {kind}{at} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+
+    results = metrics.evaluate(lib, kinds, spec, progress)
+    written = metrics.write_figures(results, spec, out.parent / "figures", stem)
+    command = f"walker_dp robustness --model {args.model}" + (" --quick" if args.quick else "")
+    text = metrics.format_report(results, spec, time.perf_counter() - t0, command, stem)
+    return write_report(out, text, written)

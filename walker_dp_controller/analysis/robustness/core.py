@@ -1,0 +1,286 @@
+"""The robustness scaffold shared by every walker: spec, threshold scans, 1 ms loops, report writer, figures.
+
+A walker's metrics module (:mod:`.planar`, :mod:`.torso`, :mod:`.roll`)
+supplies only what differs: its closed loop (which perturbations apply,
+which state is scanned), its metrics and its report's sections.  What every
+report shares is here:
+
+* :class:`SpecBase`: a report's protocol, a frozen dataclass with
+  :meth:`~SpecBase.quick` (its ``QUICK`` overrides), :meth:`~SpecBase.to_dict`
+  and the threshold resolution;
+* :func:`scan_thresholds`: "the largest value below which everything passed",
+  a scan of the whole range then a finer scan of the first failing interval,
+  every candidate of every metric batched in one evaluation per stage;
+* :func:`run_on_simulator`: the closed loop on a 1 ms simulator (answer at
+  each TOP, stop at a fall);
+* :class:`Report`: the markdown writer (the generated-by header, per-policy
+  tables, the 1 ms cross-check section) and the cell formats (:func:`ge`,
+  :func:`inward`, :func:`dash`, :func:`intervals`);
+* :class:`Figures`: matplotlib set-up and saving, and a per-speed line figure.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+
+class SpecBase:
+    """Mixin of a report's protocol (a frozen dataclass): the quick variant, a dict, the scan resolution.
+
+    A subclass sets ``QUICK`` (field overrides of the coarse variant used by
+    tests and ``--quick``) and ``NO_SIM_CHECK`` (the overrides that skip the
+    re-runs on the 1 ms simulator).
+    """
+
+    QUICK: dict = {}
+    NO_SIM_CHECK: dict = {}
+
+    @classmethod
+    def quick(cls):
+        return cls(**cls.QUICK)
+
+    def without_sim_check(self):
+        return replace(self, **self.NO_SIM_CHECK)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def resolution(self, span: float) -> float:
+        """Threshold resolution over a scan range of length ``span``: one fine-scan step."""
+        return abs(span) / (self.scan - 1) / (self.refine - 1)
+
+
+# --- threshold scans -------------------------------------------------------------
+
+class Scan(NamedTuple):
+    """Thresholds of one metric, per row (policy) of a batched scan."""
+
+    value: np.ndarray    # largest value with every scanned value from the start up to it passing
+    fail: np.ndarray     # first failing value (nan: nothing failed in the scan range)
+    limit: list          # the evaluation's payload at ``value`` (what the run there did)
+    failing: list        # the payload at ``fail`` (None where nothing failed)
+
+
+def scan_thresholds(ranges: dict, run: Callable, scan: int, refine: int, rows: int = 1,
+                    rerun_ends: bool = True) -> dict:
+    """Threshold of each metric of ``ranges`` {name: (start, stop)}, for ``rows`` rows (policies) at once.
+
+    ``run({name: values (rows, m)}) -> {name: (ok (rows, m) bool, payload)}``
+    evaluates every candidate of every metric in one batch (``payload``: a
+    nested list [rows][m] of what each candidate's run did, e.g. how it
+    fails; None if the caller needs none).  Stage 1 scans ``scan`` points from start to
+    stop; stage 2 ``refine`` points over each row's first failing interval.
+    ``rerun_ends``: stage 2 evaluates all ``refine`` points of every metric
+    and row; otherwise only the interior points of the metrics that failed,
+    the ends being known from stage 1 (and no stage 2 when none failed).
+    The value is the last passing point before the first failure: the start
+    if the start fails, the stop if nothing fails.
+    """
+    names = list(ranges)
+    vals = {k: np.tile(np.linspace(a, b, scan), (rows, 1)) for k, (a, b) in ranges.items()}
+    res1 = run(vals)
+    first, fine = {}, {}
+    for k in names:
+        bad = ~np.asarray(res1[k][0]).reshape(rows, scan)
+        i = first[k] = np.where(bad.any(axis=1), bad.argmax(axis=1), -1)   # -1: nothing failed
+        a = ranges[k][0]
+        lo = np.where(i > 0, vals[k][0, np.maximum(i - 1, 0)], a)
+        fine[k] = np.linspace(lo, np.where(i > 0, vals[k][0, np.maximum(i, 0)], a), refine, axis=1)
+    redo = [k for k in names if rerun_ends or (first[k] > 0).any()]
+    res2 = run({k: fine[k] if rerun_ends else fine[k][:, 1:-1] for k in redo}) if redo else {}
+    out = {}
+    for k in names:
+        i, ok1, pay1 = first[k], np.asarray(res1[k][0]).reshape(rows, scan), _rows(res1[k][1], rows)
+        value, fail, limit, failing = np.empty(rows), np.full(rows, np.nan), [None] * rows, [None] * rows
+        for p in range(rows):
+            if i[p] < 0:
+                value[p], limit[p] = ranges[k][1], pay1[p][scan - 1]
+                continue
+            if i[p] == 0:
+                value[p] = fail[p] = ranges[k][0]
+                limit[p] = failing[p] = pay1[p][0]
+                continue
+            ok2, pay2 = np.asarray(res2[k][0]).reshape(rows, -1)[p], _rows(res2[k][1], rows)[p]
+            if not rerun_ends:      # the ends: known pass / fail from stage 1
+                ok2 = np.concatenate([[ok1[p, i[p] - 1]], ok2, [ok1[p, i[p]]]])
+                pay2 = pay2 if res2[k][1] is None else [pay1[p][i[p] - 1], *pay2, pay1[p][i[p]]]
+            bad = ~ok2
+            j = max(int(bad.argmax()) if bad.any() else refine - 1, 1)
+            value[p], fail[p] = fine[k][p, j - 1], fine[k][p, j]
+            limit[p], failing[p] = pay2[j - 1], pay2[j]
+        out[k] = Scan(value, fail, limit, failing)
+    return out
+
+
+def _rows(payload, rows: int) -> list:
+    """A payload as a list of rows (None: rows of Nones)."""
+    if payload is None:
+        return [_Nones()] * rows
+    return [list(r) for r in payload]
+
+
+class _Nones:
+    """A row of None of any length."""
+
+    def __getitem__(self, i):
+        return None
+
+
+def threshold(ok_fn: Callable, start: float, stop: float, n_scan: int, n_refine: int):
+    """One metric of one policy: ``ok_fn(values) -> bool array``; (value, first failing value or None).
+
+    :func:`scan_thresholds` with each stage one ``ok_fn`` call.
+    """
+    s = scan_thresholds({"m": (start, stop)}, lambda v: {"m": (ok_fn(v["m"][0]), None)}, n_scan, n_refine)["m"]
+    return float(s.value[0]), (None if math.isnan(s.fail[0]) else float(s.fail[0]))
+
+
+def intervals(grid, mask) -> list:
+    """Contiguous runs of ``mask`` as (lo, hi) pairs of grid values."""
+    out, start = [], None
+    for i, m in enumerate(mask):
+        if m and start is None:
+            start = i
+        if start is not None and (not m or i == len(mask) - 1):
+            end = i if m else i - 1
+            out.append((float(grid[start]), float(grid[end])))
+            start = None
+    return out
+
+
+def most_common(values) -> str:
+    """The most frequent of ``values`` (ties: the first in sorted order)."""
+    names, counts = np.unique(np.asarray(values), return_counts=True)
+    return str(names[np.argmax(counts)])
+
+
+# --- the 1 ms simulator ----------------------------------------------------------
+
+def run_on_simulator(sim, answer: Callable, n_steps: int, max_time: float, on_top: Callable,
+                     timeout: str = "timeout", check: Callable | None = None) -> str:
+    """Closed loop on a 1 ms simulator: ``answer()`` sets the action at each TOP, ``on_top(event)`` records it.
+
+    The caller has answered the first TOP (and scheduled its pushes).  Runs until ``sim.step`` reaches ``n_steps`` or a fall; ``check(event)``
+    may declare a fall the simulator does not see (a reason, or '').
+    Returns the fall reason ('' when all steps were walked; ``timeout`` when
+    no TOP came within ``max_time`` s).
+    """
+    while sim.step < n_steps:
+        ev = sim.run_to_top(max_time)
+        why = check(ev) if check else ""
+        if why:
+            return why
+        if ev is None or ev.kind == "fall":
+            return sim.fall_reason or timeout
+        on_top(ev)
+        if sim.step < n_steps:
+            answer()
+    return ""
+
+
+# --- the report ------------------------------------------------------------------
+
+def ge(value, scan_end, fmt: str = ".3f") -> str:
+    """``>= value`` where the threshold is the end of its scan (nothing failed up to it)."""
+    return f">= {value:{fmt}}" if abs(value - scan_end) < 1e-12 else f"{value:{fmt}}"
+
+
+def inward(lo: float, hi: float, digits: int = 2) -> str:
+    """``lo-hi`` rounded inwards (lo up, hi down), so a printed end was walked, not failed."""
+    k = 10 ** digits
+    return f"{math.ceil(lo * k - 1e-9) / k:.{digits}f}-{math.floor(hi * k + 1e-9) / k:.{digits}f}"
+
+
+def dash(x, fmt: str = ".3f") -> str:
+    """``x`` formatted, ``-`` where it is not finite."""
+    return f"{x:{fmt}}" if math.isfinite(x) else "-"
+
+
+def ok_word(ok) -> str:
+    return "ok" if ok else "fails"
+
+
+class Report:
+    """A markdown report being written: lines, per-policy tables and the 1 ms cross-check section."""
+
+    def __init__(self):
+        self.lines: list = []
+
+    def add(self, *lines: str):
+        self.lines.extend(lines)
+
+    @staticmethod
+    def generated(command: str, seconds: float) -> str:
+        return f"Generated by `{command}` in {seconds:.0f} s"
+
+    def table(self, header: str, align: str, rows):
+        """``| header |`` then the ``align`` row and one line per row of cells (strings)."""
+        self.add(f"| {header} |", align)
+        self.add(*(f"| {' | '.join(cells)} |" for cells in rows))
+
+    def policy_table(self, results, cols, cells: Callable, align: str):
+        """One row per policy: v, speed (m/s), then ``cols``: ``cells(i, result)``, aligned by ``align``."""
+        self.table("v | speed (m/s) | " + " | ".join(cols), "|---:|---:|" + align,
+                   ([f"{r.v:g}", f"{r.forward_speed:.3f}", *cells(i, r)] for i, r in enumerate(results)))
+
+    def cross_check(self, checks, intro: Callable, limit: int | None = None, gap: bool = False):
+        """The 1 ms simulator section: ``checks`` [(who, (label, step map ok, simulator ok))].
+
+        ``intro(agree, total)`` is its paragraph; then each disagreement (the
+        first ``limit``), after a blank line if ``gap``.
+        """
+        if not checks:
+            return
+        agree = sum(c[1] == c[2] for _, c in checks)
+        self.add("## Cross-check on the 1 ms simulator", "", intro(agree, len(checks)))
+        if gap:
+            self.add("")
+        self.add(*(f"* disagreement: {who} {c[0]}: step map {ok_word(c[1])}, simulator {ok_word(c[2])}"
+                   for who, c in [(w, c) for w, c in checks if c[1] != c[2]][:limit]))
+        if not gap:
+            self.add("")
+
+    def text(self, strip: bool = False) -> str:
+        text = "\n".join(self.lines)
+        return (text.rstrip() if strip else text) + "\n"
+
+
+# --- figures ---------------------------------------------------------------------
+
+class Figures:
+    """Figures of one report into ``out_dir``: matplotlib (Agg) and the list of files written."""
+
+    def __init__(self, out_dir):
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        self.plt = plt
+        self.out_dir = Path(out_dir)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.written: list = []
+
+    def save(self, fig, name: str, dpi: int = 110, layout: bool = True):
+        if layout:
+            fig.tight_layout()
+        self.written.append(self.out_dir / name)
+        fig.savefig(self.written[-1], dpi=dpi)
+        self.plt.close(fig)
+
+    def lines(self, name: str, ylabel: str, title: str, series, extra=None, xlabel: str =
+              "equilibrium forward speed (m/s)"):
+        """One figure of ``series`` [(x, y, style, label, color or None)] against speed; ``extra(ax)`` draws more."""
+        fig, ax = self.plt.subplots(figsize=(7, 4.5))
+        for x, y, style, label, color in series:
+            ax.plot(x, y, style, label=label, **({} if color is None else {"color": color}))
+        if extra:
+            extra(ax)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        self.save(fig, name)
