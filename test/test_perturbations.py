@@ -9,9 +9,7 @@ from walker_sim import perturbations as pert
 from walker_sim.models import planar
 from walker_sim.models.planar import PlanarParams
 from walker_sim.perturbations import ModelMismatch, Perturbations, Push, Terrain, TopNoise
-from walker_sim.simulator import Simulator
-from walker_sim.torso_simulator import TorsoSimulator
-from walker_sim.roll_simulator import RollSimulator
+from walker_sim.simulator import RollSimulator, Simulator, TorsoSimulator, rk4
 
 P = PlanarParams()
 
@@ -262,7 +260,7 @@ def test_a_push_at_an_exact_time_inside_a_tick():
     probe.set_action(0.5, 0.2)
     while probe.time + probe.params.dt <= t_push:
         probe.advance()
-    th_p, om_p = probe._rk4(probe.theta, probe.omega, t_push - probe.time)
+    th_p = rk4(probe.hooks.accel(0.2, None), probe.y, t_push - probe.time)[0]
     r = pert.perturbed_step_map(1.0, 0.5, 0.2, push=0.25, push_phase=th_p / 0.25)
     assert ev.pitch_rate == pytest.approx(float(r.next_pitch_rate), abs=1e-9)
 

@@ -6,7 +6,7 @@ import pytest
 
 from walker_sim.models import planar, roll
 from walker_sim.models.roll import RollParams
-from walker_sim.roll_simulator import RollSimulator
+from walker_sim.simulator import RollSimulator
 
 P = RollParams()
 

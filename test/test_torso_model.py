@@ -7,7 +7,7 @@ import pytest
 
 from walker_sim.models import planar, torso
 from walker_sim.models.torso import TorsoParams, step_groups, step_map
-from walker_sim.torso_simulator import TorsoSimulator
+from walker_sim.simulator import TorsoSimulator
 
 P = TorsoParams()
 

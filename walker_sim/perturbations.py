@@ -58,12 +58,13 @@ from typing import NamedTuple
 import numpy as np
 
 from .models import planar
-from .models.planar import PlanarParams
+from .models.planar import (MISSED_FOOTHOLD, TRIPPED, PlanarParams, clearance,  # noqa: F401 (re-exported)
+                            touchdown_angle, touchdown_angle_scalar)
+from .simulator import Simulator, check_push  # noqa: F401  (check_push re-exported)
 
-# Failure reasons beyond planar.REASONS (the planar codes 0..4 keep their meaning).
-TRIPPED = 5          # the next foothold is above the swing foot at TOP
-MISSED_FOOTHOLD = 6  # the next foothold is below the lowest reach of the swing foot
-REASONS = planar.REASONS + ("tripped", "missed_foothold")
+# Failure reasons beyond planar.REASONS (the planar codes 0..4 keep their meaning): the
+# planar model's terrain reasons, TRIPPED and MISSED_FOOTHOLD.
+REASONS = planar.TERRAIN_REASONS
 
 _CHUNK = 256                     # draws per seeded block (random access by step index)
 _TERRAIN_STREAM, _NOISE_STREAM = 1, 2
@@ -317,18 +318,6 @@ class Push:
         return dataclasses.asdict(self)
 
 
-def check_push(impulse, at_time=None, at_phase=None) -> None:
-    """Raise ValueError unless the push is finite and has exactly one of at_time/at_phase."""
-    if not (isinstance(impulse, (int, float)) and math.isfinite(impulse)):
-        raise ValueError(f"push impulse must be a finite number (N s), got {impulse!r}")
-    if (at_time is None) == (at_phase is None):
-        raise ValueError("give exactly one of at_time (s) or at_phase ([0, 1)) for a scheduled push")
-    if at_time is not None and not (math.isfinite(at_time) and at_time >= 0.0):
-        raise ValueError(f"push at_time must be finite and >= 0 s, got {at_time!r}")
-    if at_phase is not None and not (math.isfinite(at_phase) and 0.0 <= at_phase < 1.0):
-        raise ValueError(f"push at_phase must be in [0, 1), got {at_phase!r}")
-
-
 @dataclass
 class Perturbations:
     """Everything that perturbs one run, seeded, with a JSON form for the bag.
@@ -363,7 +352,6 @@ class Perturbations:
 
     def make_simulator(self, nominal: PlanarParams = PlanarParams(), initial_pitch_rate: float = 0.0):
         """A :class:`~walker_sim.simulator.Simulator` with the mismatch, terrain and pushes applied."""
-        from .simulator import Simulator
         sim = Simulator(self.sim_params(nominal), initial_pitch_rate,
                         terrain=None if self.terrain.is_flat else self.terrain)
         for p in self.pushes:
@@ -387,39 +375,7 @@ class Perturbations:
                    tuple(Push(**p) for p in d.get("pushes", ())))
 
 
-# --- geometry and the perturbed step map ---------------------------------------
-
-def clearance(step_angle, leg_length=1.0):
-    """Swing-foot height at TOP (m) with the legs at inter-leg angle ``phi``: l (1 - cos phi)."""
-    return leg_length * (1.0 - np.cos(step_angle))
-
-
-def touchdown_angle(step_angle, height_change=0.0, leg_length=1.0):
-    """Stance angle theta_td (rad) at which the swing foot meets a foothold ``dh`` m higher.
-
-    ``phi/2 - asin(dh / (2 l sin(phi/2)))``; exactly ``phi/2`` on flat
-    ground; nan where the foothold cannot be reached (``|dh| >= l (1 - cos phi)``).
-    """
-    phi = np.asarray(step_angle, dtype=float)
-    dh = np.asarray(height_change, dtype=float)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ok = np.abs(dh) < clearance(phi, leg_length)
-        s = np.where(ok, dh / (2.0 * leg_length * np.sin(0.5 * phi)), 0.0)
-        th = 0.5 * phi - np.arcsin(s)
-    return np.where(ok, th, np.nan)
-
-
-def touchdown_angle_scalar(step_angle: float, height_change: float, leg_length: float):
-    """Scalar :func:`touchdown_angle`; returns (theta_td, reason) with reason 0, TRIPPED or MISSED_FOOTHOLD."""
-    if height_change == 0.0:
-        return 0.5 * step_angle, 0
-    c = leg_length * (1.0 - math.cos(step_angle))
-    if height_change >= c:
-        return math.nan, TRIPPED
-    if height_change <= -c:
-        return math.nan, MISSED_FOOTHOLD
-    return 0.5 * step_angle - math.asin(height_change / (2.0 * leg_length * math.sin(0.5 * step_angle))), 0
-
+# --- the perturbed step map (the terrain geometry is the planar model's) --------
 
 def push_rate_change(impulse, theta, mass=1.0, leg_length=1.0):
     """Change of the stance pitch rate (rad/s) from a horizontal impulse (N s) at stance angle theta."""

@@ -69,6 +69,7 @@ class Walker:
     policy_dir: str           # folder under policies/
     summary: str              # one line for --help texts
     ros: RosFields = RosFields()   # the ROS nodes' per-body fields (one constant per body)
+    hooks: str = "HOOKS"      # the model module's 1 ms simulator hooks class (walker_sim.simulator)
 
     def model_module(self) -> ModuleType:
         """The model module (params, dynamics, step map, simulator hooks)."""

@@ -35,10 +35,13 @@ where ``w`` is the velocity at theta = 0, and Gauss-Legendre quadrature of
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, asdict
 from typing import NamedTuple
 
 import numpy as np
+
+from .hooks import HipState, SimulatorHooks, Touchdown, level_guard
 
 # Failure reasons of one step, as small integers so that arrays stay compact.
 OK = 0
@@ -47,6 +50,11 @@ NO_TOP = 2         # after touchdown the hip never reaches the next TOP
 TOO_FAST = 3       # next TOP pitch rate above the state range (foot would lift off)
 INVALID = 4        # action or state outside its range, or not finite
 REASONS = ("ok", "fell_back", "no_top", "too_fast", "invalid")
+# On uneven ground (walker_sim.perturbations.Terrain), beyond REASONS:
+TRIPPED = 5          # the next foothold is above the swing foot at TOP
+MISSED_FOOTHOLD = 6  # the next foothold is below the lowest reach of the swing foot
+TERRAIN_REASONS = REASONS + ("tripped", "missed_foothold")
+LOST_BALANCE = "lost_balance"   # standing (1 ms standing law): |theta| beyond the simulator's STAND_LIMIT
 
 
 @dataclass(frozen=True)
@@ -84,14 +92,55 @@ class StepResult(NamedTuple):
 
 # --- hybrid dynamics pieces -------------------------------------------------
 
+def stance_accel(st, tau, p: PlanarParams = PlanarParams()):
+    """theta'' of the stance leg from ``st = sin(theta)``: I theta'' = m g l sin(theta) + tau.
+
+    The integrators' form (scalars or arrays): the 1 ms simulator calls it.
+    """
+    return (p.mass * p.gravity * p.leg_length * st + tau) / p.inertia
+
+
 def stance_acceleration(theta, tau, p: PlanarParams = PlanarParams()):
     """theta'' of the stance leg: I theta'' = m g l sin(theta) + tau."""
-    return (p.mass * p.gravity * p.leg_length * np.sin(theta) + tau) / p.inertia
+    return stance_accel(np.sin(theta), tau, p)
 
 
 def touchdown_guard(theta, step_angle):
     """Zero when the swing foot reaches the ground: theta - phi/2."""
     return theta - 0.5 * step_angle
+
+
+def clearance(step_angle, leg_length=1.0):
+    """Swing-foot height at TOP (m) with the legs at inter-leg angle ``phi``: l (1 - cos phi)."""
+    return leg_length * (1.0 - np.cos(step_angle))
+
+
+def touchdown_angle(step_angle, height_change=0.0, leg_length=1.0):
+    """Stance angle theta_td (rad) at which the swing foot meets a foothold ``dh`` m higher.
+
+    The touchdown guard on uneven ground: ``phi/2 - asin(dh / (2 l sin(phi/2)))``;
+    exactly ``phi/2`` on flat ground; nan where the foothold cannot be reached
+    (``|dh| >= l (1 - cos phi)``; derivation in ``docs/planar_model.md``).
+    """
+    phi = np.asarray(step_angle, dtype=float)
+    dh = np.asarray(height_change, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ok = np.abs(dh) < clearance(phi, leg_length)
+        s = np.where(ok, dh / (2.0 * leg_length * np.sin(0.5 * phi)), 0.0)
+        th = 0.5 * phi - np.arcsin(s)
+    return np.where(ok, th, np.nan)
+
+
+def touchdown_angle_scalar(step_angle: float, height_change: float, leg_length: float):
+    """Scalar :func:`touchdown_angle`; returns (theta_td, reason) with reason 0, TRIPPED or MISSED_FOOTHOLD."""
+    if height_change == 0.0:
+        return 0.5 * step_angle, 0
+    c = leg_length * (1.0 - math.cos(step_angle))
+    if height_change >= c:
+        return math.nan, TRIPPED
+    if height_change <= -c:
+        return math.nan, MISSED_FOOTHOLD
+    return 0.5 * step_angle - math.asin(height_change / (2.0 * leg_length * math.sin(0.5 * step_angle))), 0
 
 
 def impact(theta, omega, step_angle):
@@ -124,6 +173,14 @@ def swing_hip_angle(theta):
     ``phi`` at touchdown and 0 at TOP.
     """
     return 2.0 * theta
+
+
+def hip_state(theta: float, omega: float, foot_x: float, foot_z: float, leg_length: float) -> HipState:
+    """The hip state of a planar stance leg (mirror swing) over a foot at (foot_x, foot_z)."""
+    l = leg_length
+    s, c = math.sin(theta), math.cos(theta)
+    return HipState(theta, omega, swing_hip_angle(theta), 2.0 * omega, foot_x + l * s, foot_z + l * c,
+                    l * c * omega, -l * s * omega, foot_x, foot_z)
 
 
 def speed_squared(w, tau, theta, p: PlanarParams = PlanarParams()):
@@ -227,3 +284,60 @@ def step_map(pitch_rate, step_angle, ankle_torque, p: PlanarParams = PlanarParam
 def forward_speed(step_angle, step_time, p: PlanarParams = PlanarParams()):
     """Mean forward hip speed over a step, m/s: step length 2 l sin(phi/2) over T."""
     return 2.0 * p.leg_length * np.sin(0.5 * np.asarray(step_angle)) / np.asarray(step_time)
+
+
+# --- the 1 ms simulator's hooks -------------------------------------------------
+
+class PlanarHooks(SimulatorHooks):
+    """The planar walker in the 1 ms simulator core: no second coordinate; terrain and standing."""
+
+    params_type = PlanarParams
+    title = "the planar walker"
+    can_stand = True
+    terrain = True
+    reasons = TERRAIN_REASONS
+
+    def accel(self, tau, action):
+        """:func:`stance_accel` with its constants bound (the same operations; a test checks it)."""
+        p, sin = self.p, math.sin
+        mgl, inertia = p.mass * p.gravity * p.leg_length, p.inertia
+
+        def acc(y):
+            return (mgl * sin(y[0]) + tau) / inertia, 0.0
+        return acc
+
+    @staticmethod
+    def height_change(sim) -> float:
+        """m, from the stance foothold to the next one (0 on flat ground)."""
+        if sim.terrain is None:
+            return 0.0
+        return float(sim.terrain.height(sim.step + 1)) - float(sim.terrain.height(sim.step))
+
+    def touchdown(self, sim) -> Touchdown:
+        """theta = phi/2 on flat ground; on terrain, the foothold's touchdown angle (or a fall)."""
+        if sim.terrain is None:
+            return level_guard(0.5 * sim.step_angle)
+        th, reason = touchdown_angle_scalar(sim.step_angle, self.height_change(sim), self.p.leg_length)
+        return Touchdown(None, None, None, fall=TERRAIN_REASONS[reason]) if reason else level_guard(th)
+
+    def impact(self, sim, y, td):
+        th, phi, l = y[0], sim.step_angle, self.p.leg_length
+        th_p, om_p = impact(th, y[2], phi)
+        if sim.terrain is None:
+            foot = (sim.foot_x + 2.0 * l * math.sin(0.5 * phi), sim.foot_y, sim.foot_z)
+        else:
+            foot = (sim.foot_x + l * (math.sin(th) + math.sin(phi - th)), sim.foot_y,
+                    sim.foot_z + self.height_change(sim))
+        return (float(th_p), 0.0, float(om_p), 0.0), foot
+
+    def push(self, y, impulse, lateral):
+        """``delta omega = J cos(theta) / (m l)`` (docs/planar_model.md, "Terrain and pushes")."""
+        p = self.p
+        d = impulse * math.cos(y[0]) / (p.mass * p.leg_length)
+        return (y[0], y[1], y[2] + d, y[3]), d, 0.0
+
+    def hip_state(self, sim) -> HipState:
+        return hip_state(sim.theta, sim.omega, sim.foot_x, sim.foot_z, self.p.leg_length)
+
+
+HOOKS = PlanarHooks

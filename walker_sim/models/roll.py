@@ -5,9 +5,9 @@ legs of length ``l`` (m = l = 1, I = m l^2 = 1 about the ankle, g = 9.81,
 1 ms RK4).  The stance leg's orientation is a universal joint at the ankle,
 pitch first (inner gimbal) and roll second (outer gimbal); the swing leg hangs
 from the hip on the same arrangement.  Yaw has no effect on a point mass and
-is ignored.  All physics of this walker lives here and is used by both
-:class:`walker_sim.roll_simulator.RollSimulator` and the DP
-(:mod:`walker_dp_controller.roll_problem`).
+is ignored.  All physics of this walker lives here and is used by both the
+1 ms simulator (:class:`walker_sim.simulator.RollSimulator`, through
+:class:`RollHooks`) and the DP (the roll problem).
 
 Frame: x forward, z up, and lateral positions are reported as ``y`` = + to the
 right (so that + roll and + lateral placement both mean "to the right", the
@@ -79,6 +79,7 @@ import numpy as np
 
 from . import planar
 from .hermite import _hermite, _hermite_cross
+from .hooks import HipState, SimulatorHooks, Touchdown
 from .planar import FELL_BACK, INVALID, NO_TOP, OK, TOO_FAST  # noqa: F401  (re-exported)
 
 FELL_SIDEWAYS = 5  # |roll| >= params.fall_roll at touchdown or at TOP, or >= RUNAWAY_ROLL at any
@@ -161,14 +162,22 @@ def stance_acceleration(theta, phi, omega, rho, tau, p: RollParams = RollParams(
     """(theta'', phi'') of the stance dynamics (rad/s^2)."""
     st, ct = np.sin(theta), np.cos(theta)
     sp, cp = np.sin(phi), np.cos(phi)
-    return _accel(st, ct, sp, cp, omega, rho, tau, p)
+    return stance_accel(st, ct, sp, cp, omega, rho, tau, p)
 
 
-def _accel(st, ct, sp, cp, om, rh, tau, p: RollParams):
+def stance_accel(st, ct, sp, cp, om, rh, tau, p: RollParams):
+    """(theta'', phi'') from the sines and cosines of theta and phi (scalars or arrays).
+
+    The integrators' form of the stance dynamics: the 1 ms simulator and the
+    vectorised step map both call it.
+    """
     k = p.mass * p.gravity * p.leg_length / p.inertia
     a_th = k * st * cp + tau * (1.0 / p.inertia) - st * ct * (rh * rh)
     a_ph = k * sp / ct + 2.0 * (st / ct) * (om * rh)
     return a_th, a_ph
+
+
+_accel = stance_accel   # the former private name, still used by the roll problem's alpha check
 
 
 def guard_coefficients(step_angle, step_roll):
@@ -278,19 +287,19 @@ def _rk4(th, ph, om, rh, ath, aph, tau, h, p):
     hh = 0.5 * h
     om2, rh2 = om + hh * ath, rh + hh * aph
     t2, p2 = th + hh * om, ph + hh * rh
-    a2t, a2p = _accel(np.sin(t2), np.cos(t2), np.sin(p2), np.cos(p2), om2, rh2, tau, p)
+    a2t, a2p = stance_accel(np.sin(t2), np.cos(t2), np.sin(p2), np.cos(p2), om2, rh2, tau, p)
     om3, rh3 = om + hh * a2t, rh + hh * a2p
     t3, p3 = th + hh * om2, ph + hh * rh2
-    a3t, a3p = _accel(np.sin(t3), np.cos(t3), np.sin(p3), np.cos(p3), om3, rh3, tau, p)
+    a3t, a3p = stance_accel(np.sin(t3), np.cos(t3), np.sin(p3), np.cos(p3), om3, rh3, tau, p)
     om4, rh4 = om + h * a3t, rh + h * a3p
     t4, p4 = th + h * om3, ph + h * rh3
-    a4t, a4p = _accel(np.sin(t4), np.cos(t4), np.sin(p4), np.cos(p4), om4, rh4, tau, p)
+    a4t, a4p = stance_accel(np.sin(t4), np.cos(t4), np.sin(p4), np.cos(p4), om4, rh4, tau, p)
     h6 = h / 6.0
     th1 = th + h6 * (om + 2.0 * (om2 + om3) + om4)
     ph1 = ph + h6 * (rh + 2.0 * (rh2 + rh3) + rh4)
     om1 = om + h6 * (ath + 2.0 * (a2t + a3t) + a4t)
     rh1 = rh + h6 * (aph + 2.0 * (a2p + a3p) + a4p)
-    a1t, a1p = _accel(np.sin(th1), np.cos(th1), np.sin(ph1), np.cos(ph1), om1, rh1, tau, p)
+    a1t, a1p = stance_accel(np.sin(th1), np.cos(th1), np.sin(ph1), np.cos(ph1), om1, rh1, tau, p)
     return th1, ph1, om1, rh1, a1t, a1p
 
 
@@ -325,7 +334,7 @@ def _phase1_levels(w0, ph0, rh0, tau, p: RollParams, dtype, theta_max):
     om = w0.astype(dtype)
     rh = rh0.astype(dtype)
     tq = tau.astype(dtype)
-    ath, aph = _accel(np.sin(th), np.cos(th), np.sin(ph), np.cos(ph), om, rh, tq, p)
+    ath, aph = stance_accel(np.sin(th), np.cos(th), np.sin(ph), np.cos(ph), om, rh, tq, p)
     rows = np.arange(G)
     stuck = (om == 0) & (ath <= 0)
     stop[stuck] = FELL_BACK
@@ -418,9 +427,9 @@ def _readoff(levels, rec, stop, tau, s_ax, r_ax, p: RollParams, budget: int = 12
         th0 = levels[j - 1]
         tq = tau[grow]
         # slopes d/dtheta from the stance dynamics at both ends
-        a0 = _accel(np.sin(th0), np.cos(th0), np.sin(r0[:, 2]), np.cos(r0[:, 2]), r0[:, 1], r0[:, 3], tq, p)
+        a0 = stance_accel(np.sin(th0), np.cos(th0), np.sin(r0[:, 2]), np.cos(r0[:, 2]), r0[:, 1], r0[:, 3], tq, p)
         th1 = levels[j]
-        a1 = _accel(np.sin(th1), np.cos(th1), np.sin(r1[:, 2]), np.cos(r1[:, 2]), r1[:, 1], r1[:, 3], tq, p)
+        a1 = stance_accel(np.sin(th1), np.cos(th1), np.sin(r1[:, 2]), np.cos(r1[:, 2]), r1[:, 1], r1[:, 3], tq, p)
         # d/dtheta = (d/dt) / omega; omega = 0 only at level 0 of a start from standing, where
         # the zero slope is a (rare: touchdown within one level of TOP) approximation
         inv0 = np.where(r0[:, 1] > 0, 1.0 / np.where(r0[:, 1] > 0, r0[:, 1], 1.0), 0.0)
@@ -473,7 +482,7 @@ def _phase2(th, ph, om, rh, tau, t_left, p: RollParams, dtype, pool: int = 200_0
             add = queue[q:q + pool - rows.size]
             q += add.size
             t0, p0, o0, r0, q0 = (a[add].astype(dtype) for a in (th, ph, om, rh, tau))
-            a0t, a0p = _accel(np.sin(t0), np.cos(t0), np.sin(p0), np.cos(p0), o0, r0, q0, p)
+            a0t, a0p = stance_accel(np.sin(t0), np.cos(t0), np.sin(p0), np.cos(p0), o0, r0, q0, p)
             fresh = [t0, p0, o0, r0, a0t, a0p, q0]
             S = fresh if S is None or rows.size == 0 else [np.concatenate([a, b]) for a, b in zip(S, fresh)]
             rows = np.concatenate([rows, add])
@@ -647,3 +656,115 @@ def mirror(roll, roll_rate, step_roll=None):
 def forward_speed(step_angle, step_time, p: RollParams = RollParams()):
     """Mean forward speed over a step, m/s: 2 l sin(phi/2) / T (the cost's estimate)."""
     return 2.0 * p.leg_length * np.sin(0.5 * np.asarray(step_angle)) / np.asarray(step_time)
+
+
+# --- the 1 ms simulator's hooks -------------------------------------------------
+
+@dataclass
+class RollHipState(HipState):
+    """HipState plus roll (angles from vertical; + roll and + y = to the right)."""
+
+    stance_roll: float = 0.0       # rad, hip to the right of the stance foot when +
+    stance_roll_rate: float = 0.0  # rad/s
+    hip_roll: float = 0.0          # rad, swing-leg roll hip angle (display ramp to step_roll)
+    hip_y: float = 0.0             # m, lateral hip position, + right
+    hip_vy: float = 0.0            # m/s, lateral hip velocity, + right
+    foot_y: float = 0.0            # m, lateral stance foot position, + right
+
+
+class RollHooks(SimulatorHooks):
+    """The 3D walker with roll in the 1 ms simulator core: x = phi, the third action the step roll.
+
+    World frame of the positions: x forward, y to the right, z up.  Stance
+    legs alternate left and right in name only (``stance_side``): the model
+    has no hip width and identical legs (``docs/roll_model.md``).
+    """
+
+    params_type = RollParams
+    title = "the walker with roll"
+    extra = ("phi", "rho")
+    top_name = "last_top_roll"
+    action_name = "step_roll"
+    lateral_pushes = True
+    reasons = REASONS
+
+    def initial(self, roll: float = 0.0, roll_rate: float = 0.0):
+        """Stance roll ``roll`` (rad) and ``roll_rate`` (rad/s) within the TOP state's ranges."""
+        p = self.p
+        if not (math.isfinite(roll) and abs(roll) <= p.max_roll):
+            raise ValueError(f"initial roll must be in [-{p.max_roll}, {p.max_roll}] rad, got {roll!r}")
+        if not (math.isfinite(roll_rate) and abs(roll_rate) <= p.max_roll_rate):
+            raise ValueError(f"initial roll rate must be in [-{p.max_roll_rate}, {p.max_roll_rate}] rad/s, "
+                             f"got {roll_rate!r}")
+        return float(roll), float(roll_rate), 0.0
+
+    def action(self, step_roll: float = 0.0):
+        """``step_roll`` (rad, |.| <= 0.5): swing roll hip angle at touchdown, + = foot to the right."""
+        p = self.p
+        if not (math.isfinite(step_roll) and abs(step_roll) <= p.max_step_roll + 1e-9):
+            raise ValueError(f"step_roll must be in [-{p.max_step_roll}, {p.max_step_roll}] rad, "
+                             f"got {step_roll!r}")
+        return max(-p.max_step_roll, min(p.max_step_roll, float(step_roll)))
+
+    def accel(self, tau, action):
+        p, sin, cos = self.p, math.sin, math.cos
+
+        def acc(y):
+            th, ph, om, rh = y
+            return stance_accel(sin(th), cos(th), sin(ph), cos(ph), om, rh, tau, p)
+        return acc
+
+    def touchdown(self, sim) -> Touchdown:
+        """The swing foot's height ``G`` (see :func:`touchdown_guard`); at TOP below the ground: a fall."""
+        A, B, C = (float(c) for c in guard_coefficients(sim.step_angle, sim.step_roll))
+        sin, cos = math.sin, math.cos
+
+        def guard(y):
+            return cos(y[1]) * (A * cos(y[0]) - B * sin(y[0])) - C * sin(y[1])
+
+        def rate(y):
+            th, ph, om, rh = y
+            lin = A * cos(th) - B * sin(th)
+            return cos(ph) * (-A * sin(th) - B * cos(th)) * om - (sin(ph) * lin + C * cos(ph)) * rh
+
+        scuffs = sim.theta == 0.0 and guard(sim.y) <= 0.0   # the swing foot would scuff at TOP
+        return Touchdown(0.5 * sim.step_angle, guard, rate, fall=REASONS[NO_TOUCHDOWN] if scuffs else "")
+
+    def impact(self, sim, y, td):
+        l = self.p.leg_length
+        th, ph = y[0], y[1]
+        hx = sim.foot_x + l * math.sin(th)
+        hy = sim.foot_y + l * math.cos(th) * math.sin(ph)
+        th_p, ph_p, om_p, rh_p = (float(v) for v in impact(th, ph, y[2], y[3], sim.step_angle,
+                                                          sim.step_roll, self.p))
+        foot = (hx - l * math.sin(th_p), hy - l * math.cos(th_p) * math.sin(ph_p), sim.foot_z)
+        return (th_p, ph_p, om_p, rh_p), foot
+
+    def fell(self, phase, y):
+        """``no_touchdown`` past ``max_touchdown_pitch`` in phase 1; ``fell_sideways`` at RUNAWAY_ROLL."""
+        if phase == 1 and y[0] > self.p.max_touchdown_pitch:
+            return REASONS[NO_TOUCHDOWN]
+        return REASONS[FELL_SIDEWAYS] if abs(y[1]) >= RUNAWAY_ROLL else ""
+
+    def fell_at_event(self, y):
+        return REASONS[FELL_SIDEWAYS] if abs(y[1]) >= self.p.fall_roll else ""
+
+    def push(self, y, impulse, lateral):
+        d_omega, d_rho = push_velocity_change(y[0], y[1], impulse, lateral, self.p)
+        d_omega, d_rho = float(d_omega), float(d_rho)
+        return (y[0], y[1], y[2] + d_omega, y[3] + d_rho), d_omega, d_rho
+
+    def hip_state(self, sim) -> RollHipState:
+        l = self.p.leg_length
+        th, ph, om, rh = sim.y
+        st, ct, sp, cp = math.sin(th), math.cos(th), math.sin(ph), math.cos(ph)
+        vx = l * ct * om
+        vy = l * (cp * ct * rh - st * sp * om)
+        vz = -l * (st * cp * om + ct * sp * rh)
+        return RollHipState(th, om, 2.0 * th, 2.0 * om, sim.foot_x + l * st, l * ct * cp, vx, vz,
+                            sim.foot_x, stance_roll=ph, stance_roll_rate=rh,
+                            hip_roll=float(swing_hip_roll(th, sim.step_angle, sim.step_roll)),
+                            hip_y=sim.foot_y + l * ct * sp, hip_vy=vy, foot_y=sim.foot_y)
+
+
+HOOKS = RollHooks

@@ -5,8 +5,8 @@ hip and a torso point mass ``m_t = 0.5 kg`` on a massless rod ``r = 0.5 m``
 above the hip.  Legs are massless and ``l = 1 m``; ``g = 9.81``; 1 ms RK4.
 A PD servo on the hip torque (between the stance leg and the torso) holds the
 torso at a desired angle from vertical.  All physics of this walker lives
-here and is used by both :class:`walker_sim.torso_simulator.TorsoSimulator`
-and the DP solver (:mod:`walker_dp_controller.torso_problem`).
+here and is used by both the 1 ms simulator (:class:`walker_sim.simulator.TorsoSimulator`,
+through :class:`TorsoHooks`) and the DP solver (the torso problem).
 
 State and action conventions (SI units, angles from vertical, + = forward):
 
@@ -62,6 +62,7 @@ requested touchdown angle ``phi/2`` is read off as the trajectory crosses it.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass
 from typing import NamedTuple
@@ -70,6 +71,7 @@ import numpy as np
 
 from . import planar
 from .hermite import _hermite, _hermite_cross
+from .hooks import HipState, SimulatorHooks, level_guard
 from .planar import FELL_BACK, INVALID, NO_TOP, OK, TOO_FAST  # noqa: F401  (re-exported)
 
 TORSO_FELL = 5     # the torso reached the horizontal (|psi| >= pi/2): it fell over the hip
@@ -155,8 +157,12 @@ def mass_matrix(theta, psi, p: TorsoParams = TorsoParams()):
     return p.total_mass * l * l, mt * l * r * np.cos(theta - psi), mt * r * r
 
 
-def _accel(st, ct, sp, cp, psi, omega, nu, tau, psi_d, p: TorsoParams):
-    """(theta'', psi'') from the sines and cosines of theta and psi (used by the integrator)."""
+def stance_accel(st, ct, sp, cp, psi, omega, nu, tau, psi_d, p: TorsoParams):
+    """(theta'', psi'') from the sines and cosines of theta and psi (scalars or arrays).
+
+    The integrators' form of the stance dynamics: the 1 ms simulator and the
+    vectorised step map both call it.
+    """
     if p.degenerate:
         l, M, g = p.leg_length, p.total_mass, p.gravity
         # no torso inertia: the servo torque is zero and psi' = (P/D)(psi_d - psi);
@@ -188,7 +194,7 @@ def stance_acceleration(theta, psi, omega, nu, tau, torso_target, p: TorsoParams
     """(theta'', psi'') of the stance dynamics with the torso servo and ankle torque."""
     theta = np.asarray(theta, dtype=float)
     psi = np.asarray(psi, dtype=float)
-    return _accel(np.sin(theta), np.cos(theta), np.sin(psi), np.cos(psi), psi,
+    return stance_accel(np.sin(theta), np.cos(theta), np.sin(psi), np.cos(psi), psi,
                   np.asarray(omega, dtype=float), np.asarray(nu, dtype=float), tau, torso_target, p)
 
 
@@ -294,7 +300,7 @@ class _Traj:
     def refresh(self, p):
         self.st, self.ct = np.sin(self.th), np.cos(self.th)
         self.sp, self.cp = np.sin(self.ps), np.cos(self.ps)
-        self.ath, self.aps = _accel(self.st, self.ct, self.sp, self.cp, self.ps, self.om, self.nu,
+        self.ath, self.aps = stance_accel(self.st, self.ct, self.sp, self.cp, self.ps, self.om, self.nu,
                                     self.tau, self.psd, p)
 
     def take(self, keep):
@@ -316,19 +322,19 @@ def _rk4_alloc(tr: _Traj, h, p: TorsoParams):
     nu2 = nu + hh * tr.aps
     st, ct = _rot(tr.st, tr.ct, hh * om)
     sp, cp = _rot(tr.sp, tr.cp, hh * nu)
-    a2t, a2p = _accel(st, ct, sp, cp, ps + hh * nu, om2, nu2, tr.tau, tr.psd, p)
+    a2t, a2p = stance_accel(st, ct, sp, cp, ps + hh * nu, om2, nu2, tr.tau, tr.psd, p)
     # stage 3
     om3 = om + hh * a2t
     nu3 = nu + hh * a2p
     st, ct = _rot(tr.st, tr.ct, hh * om2)
     sp, cp = _rot(tr.sp, tr.cp, hh * nu2)
-    a3t, a3p = _accel(st, ct, sp, cp, ps + hh * nu2, om3, nu3, tr.tau, tr.psd, p)
+    a3t, a3p = stance_accel(st, ct, sp, cp, ps + hh * nu2, om3, nu3, tr.tau, tr.psd, p)
     # stage 4
     om4 = om + h * a3t
     nu4 = nu + h * a3p
     st, ct = _rot(tr.st, tr.ct, h * om3)
     sp, cp = _rot(tr.sp, tr.cp, h * nu3)
-    a4t, a4p = _accel(st, ct, sp, cp, ps + h * nu3, om4, nu4, tr.tau, tr.psd, p)
+    a4t, a4p = stance_accel(st, ct, sp, cp, ps + h * nu3, om4, nu4, tr.tau, tr.psd, p)
     h6 = h / 6.0
     new = _Traj.__new__(_Traj)
     new.th = th + h6 * (om + 2.0 * (om2 + om3) + om4)
@@ -702,3 +708,78 @@ def step_map(pitch_rate, torso_angle, step_angle, ankle_torque, torso_target,
 def forward_speed(step_angle, step_time, p: TorsoParams = TorsoParams()):
     """Mean forward hip speed over a step, m/s: step length 2 l sin(phi/2) over T."""
     return 2.0 * p.leg_length * np.sin(0.5 * np.asarray(step_angle)) / np.asarray(step_time)
+
+
+# --- the 1 ms simulator's hooks -------------------------------------------------
+
+@dataclass
+class TorsoHipState(HipState):
+    """HipState plus the torso (angles from vertical, + forward)."""
+
+    torso_pitch: float = 0.0       # rad
+    torso_pitch_rate: float = 0.0  # rad/s
+    hip_torque: float = 0.0        # N m, servo torque on the torso (+ forward)
+
+
+class TorsoHooks(SimulatorHooks):
+    """The walker with a torso in the 1 ms simulator core: x = psi, the third action the torso target."""
+
+    params_type = TorsoParams
+    title = "the walker with a torso"
+    extra = ("psi", "nu")
+    top_name = "last_top_torso"
+    action_name = "torso_target"
+    reasons = REASONS
+
+    def initial(self, torso_angle: float = 0.0, torso_rate: float = 0.0):
+        """The torso at ``torso_angle`` (rad) and ``torso_rate`` (rad/s); the servo holds it there."""
+        p = self.p
+        if not (math.isfinite(torso_angle) and abs(torso_angle) <= p.max_torso_angle):
+            raise ValueError(f"initial torso angle must be in [-{p.max_torso_angle}, {p.max_torso_angle}] rad, "
+                             f"got {torso_angle!r}")
+        if not math.isfinite(torso_rate):
+            raise ValueError(f"initial torso rate must be finite, got {torso_rate!r}")
+        return float(torso_angle), float(torso_rate), float(torso_angle)
+
+    def action(self, torso_target: float = 0.0):
+        p = self.p
+        if not (math.isfinite(torso_target) and abs(torso_target) <= p.max_torso_angle):
+            raise ValueError(f"torso_target must be in [-{p.max_torso_angle}, {p.max_torso_angle}] rad, "
+                             f"got {torso_target!r}")
+        return float(torso_target)
+
+    def accel(self, tau, psi_d):
+        p, sin, cos = self.p, math.sin, math.cos
+
+        def acc(y):
+            th, ps, om, nu = y
+            return stance_accel(sin(th), cos(th), sin(ps), cos(ps), ps, om, nu, tau, psi_d, p)
+        return acc
+
+    def touchdown(self, sim):
+        return level_guard(0.5 * sim.step_angle)
+
+    def impact(self, sim, y, td):
+        th, om, ps, nu = impact(y[0], y[2], y[1], y[3], sim.step_angle, self.p)
+        foot_x = sim.foot_x + 2.0 * self.p.leg_length * math.sin(0.5 * sim.step_angle)
+        return (float(th), float(ps), float(om), float(nu)), (foot_x, sim.foot_y, sim.foot_z)
+
+    def fell(self, phase, y):
+        return REASONS[TORSO_FELL] if abs(y[1]) >= 0.5 * math.pi else ""
+
+    def push(self, y, impulse, lateral):
+        d_omega, d_nu = push_velocity_change(y[0], y[1], impulse, self.p)
+        return (y[0], y[1], y[2] + float(d_omega), y[3] + float(d_nu)), float(d_omega), 0.0
+
+    def hip_torque(self, sim):
+        if self.p.degenerate:
+            return 0.0
+        return hip_torque(sim.psi, sim.nu, sim.torso_target, self.p)
+
+    def hip_state(self, sim) -> TorsoHipState:
+        base = planar.hip_state(sim.theta, sim.omega, sim.foot_x, sim.foot_z, self.p.leg_length)
+        return TorsoHipState(**base.__dict__, torso_pitch=sim.psi, torso_pitch_rate=sim.nu,
+                             hip_torque=self.hip_torque(sim))
+
+
+HOOKS = TorsoHooks
