@@ -88,8 +88,8 @@ class SimulatorHooks:
         """(x, x_rate, third action) at reset, from the walker's reset arguments (validated)."""
         return 0.0, 0.0, None
 
-    def action(self, value=None):
-        """The third action, validated (ValueError) and clamped."""
+    def action(self):
+        """The third action from set_action's arguments beyond (phi, tau), validated (ValueError)."""
         return None
 
     def accel(self, tau: float, action) -> Callable:
