@@ -39,7 +39,7 @@ soak: $(STAMP)
 policies: $(STAMP)
 	$(VENV)/bin/walker_dp solve --model planar --out policies/planar
 	$(VENV)/bin/walker_dp solve-stand --out policies/planar_stand
-	$(PY) -m walker_dp_controller.torso_cli solve-both --out policies
+	$(VENV)/bin/walker_dp solve --model torso --out policies/torso --vertical-out policies/torso_vertical
 	nice -n 10 $(VENV)/bin/walker_dp solve --model roll --out policies/roll
 
 # the three robustness reports (about 2.5, 3.5 and 5 min on 2 cores)

@@ -16,7 +16,7 @@ import numpy as np
 
 from walker_dp_controller.design import design_library
 from walker_dp_controller.dp.solver import SolverOptions, solve
-from walker_dp_controller.problems import PAPER_VELOCITIES, PlanarProblem
+from walker_dp_controller.problems.planar import PAPER_VELOCITIES, PlanarProblem
 
 
 def peak_rss_mib() -> float:

@@ -22,7 +22,9 @@ import numpy as np
 
 from walker_sim.models.roll import RollParams
 from walker_sim.roll_simulator import RollSimulator
-from walker_dp_controller import roll_problem as rp
+from walker_dp_controller.analysis.roll import FIG7_PITCH_RATE, plane_fit
+from walker_dp_controller.design import design_library, save_library
+from walker_dp_controller.problems import roll as rp
 
 
 def peak_rss_mib(who=resource.RUSAGE_SELF) -> float:
@@ -59,13 +61,13 @@ def refinement(shipped_pols, velocities=(2.0, 2.5, 5.0)):
             pols = [by_v[v] for v in velocities]
             g = rp.RollGridSpec()
         else:
-            pols, _ = rp.design_roll_library(rp.RollProblem(grid=grid), velocities)
+            pols, _ = design_library(rp.RollProblem(grid=grid), velocities)
             g = grid
         sec = time.perf_counter() - t
         sg = g.state_grid(RollParams())
         s, r, tq = g.action_axes(RollParams())
         for pol in pols:
-            fit = rp.plane_fit(pol, rp.FIG7_PITCH_RATE)
+            fit = plane_fit(pol, FIG7_PITCH_RATE)
             e = pol.equilibrium
             rows.append((name, f"{sg.shape[0]}x{sg.shape[1]}x{sg.shape[2]}", f"{s.size}x{r.size}x{tq.size}",
                          pol.v, e["top_pitch_rate"], e["step_angle"], e["roll_spectral_radius"],
@@ -93,7 +95,7 @@ def main(argv=None):
     table = rp.build_roll_table(p, g, workers=args.workers)
     table_s = time.perf_counter() - t0
     table_cpu = cpu_seconds() - c0
-    pols, tm = rp.design_roll_library(rp.RollProblem(p, g), rp.ROLL_VELOCITIES, table=table, workers=args.workers)
+    pols, tm = design_library(rp.RollProblem(p, g), rp.ROLL_VELOCITIES, table=table, workers=args.workers)
     total = time.perf_counter() - t0
     cpu = cpu_seconds() - c0
     prof = table.profile
@@ -108,15 +110,14 @@ def main(argv=None):
           f"read-off {prof['readoff_s']:.1f} s; phase 2 {prof['phase2_s']:.1f} s for "
           f"{prof['phase2_trajectories']:,} trajectories)")
     per = np.array(tm["solve_seconds"])
-    eq = np.array(tm["equilibrium_seconds"])
     print(f"solve per policy          : {per.mean():7.2f} s mean, {per.max():.2f} s max, "
           f"{np.mean(tm['iterations']):.1f} PI iterations mean (all {per.size}: {tm['solves_wall_seconds']:.1f} s "
-          f"wall in parallel); equilibrium {eq.mean():.2f} s per policy")
+          f"wall in parallel); equilibrium {tm['equilibrium_seconds'] / per.size:.2f} s per policy")
     print(f"{len(pols)} policies, total       : {total:8.1f} s wall, {cpu:.1f} s CPU (target <= 600 s)")
     print(f"peak resident memory      : {peak_rss_mib():8.1f} MiB (main), "
           f"{peak_rss_mib(resource.RUSAGE_CHILDREN):.1f} MiB (largest worker)")
     if args.out:
-        rp.save_library(pols, args.out)
+        save_library(pols, args.out)
         print(f"wrote {len(pols)} policies to {args.out}")
     if not args.no_baseline:
         fast = (prof["phase1_s"] + prof["readoff_s"] + prof["phase2_s"]) / pairs * 1e6

@@ -22,8 +22,8 @@ import numpy as np
 from walker_sim.models import torso
 from walker_sim.models.torso import TorsoParams
 from walker_sim.torso_simulator import TorsoSimulator
-from walker_dp_controller.torso_problem import (TORSO_VELOCITIES, TorsoGridSpec, TorsoProblem,
-                                                build_torso_table, design_torso_library)
+from walker_dp_controller.design import design_libraries
+from walker_dp_controller.problems.torso import TORSO_VELOCITIES, TorsoGridSpec, TorsoProblem, build_torso_table
 
 
 def peak_rss_mib() -> float:
@@ -67,11 +67,11 @@ def main(argv=None):
     torso.reset_profile()
     t0 = time.perf_counter()
     c0 = time.process_time()
-    table = build_torso_table(p, g)          # what design_both does, with the table timed alone
+    table = build_torso_table(p, g)          # what design_libraries does, with the table timed alone
     table_s = time.perf_counter() - t0
     prof = dict(torso.PROFILE)
-    pt, tt = design_torso_library(TorsoProblem(p, g), TORSO_VELOCITIES, table=table)
-    pv, tv = design_torso_library(TorsoProblem(p, g, vertical=True), TORSO_VELOCITIES, table=table)
+    ((pt, tt), (pv, tv)), _ = design_libraries([TorsoProblem(p, g), TorsoProblem(p, g, vertical=True)],
+                                               TORSO_VELOCITIES, table=table)
     tt["table_seconds"] = table_s
     total = time.perf_counter() - t0
     cpu = time.process_time() - c0

@@ -109,3 +109,30 @@ def test_torso_stepmap_json():
     p = run("stepmap", "--model", "torso", "--state", "pitch_rate=1.0", "--action", "step_angle=0.6",
             "ankle_torque=0.5", "torso_target=0.1", check=False)
     assert p.returncode == 2 and "torso_angle" in p.stderr
+
+
+def test_torso_simulate_json_adds_the_torso_columns():
+    out = json.loads(run("simulate", "--model", "torso", "--schedule", "5,1", "--hold", "3", "--json").stdout)
+    assert out["fell"] is False and len(out["segments"]) == 2
+    tops = out["tops"]
+    assert {"time", "pitch_rate", "desired_pitch_rate", "step_angle", "ankle_torque",
+            "torso_target", "torso_angle"} == set(tops)
+    assert len(tops["torso_target"]) == len(tops["time"]) > 3
+
+
+@pytest.mark.parametrize("args, message", [
+    (("simulate", "--model", "roll"), "not available for --model roll"),
+    (("claims", "--model", "planar"), "claims covers the roll walker"),
+    (("compare", "--model", "roll"), "compare covers the planar walker"),
+    (("solve", "--model", "planar", "--out", "/nonexistent/x", "--vertical-out", "/nonexistent/y"), "--model torso"),
+])
+def test_commands_a_walker_lacks_are_refused_with_a_message(args, message):
+    p = run(*args, check=False)
+    assert p.returncode == 2 and message in p.stderr
+
+
+def test_model_help_lists_every_registered_walker():
+    from walker_sim import walkers
+    text = run("equilibria", "--help").stdout
+    for name in walkers.names():
+        assert name in text

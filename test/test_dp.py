@@ -5,7 +5,7 @@ import pytest
 from walker_dp_controller.dp.grid import Grid
 from walker_dp_controller.dp.solver import (SolverOptions, build_table, policy_iteration, solve,
                                             value_iteration)
-from walker_dp_controller.problems import PlanarGridSpec, PlanarProblem
+from walker_dp_controller.problems.planar import PlanarGridSpec, PlanarProblem
 
 
 def min_time_table(n=10, fractional=False):

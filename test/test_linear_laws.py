@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from walker_dp_controller.closed_loop import run_schedule, settle_table
-from walker_dp_controller.compare import _iterate, laws_for
+from walker_dp_controller.analysis.compare import _iterate, laws_for
 from walker_dp_controller.linear_laws import LinearLibrary, fit_gain_scheduled, lqr_law
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary

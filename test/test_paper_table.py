@@ -5,7 +5,7 @@ import pytest
 from walker_dp_controller.design import design_library
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
-from walker_dp_controller.problems import (PAPER_PLANAR_EQUILIBRIA, PAPER_VELOCITIES, PlanarGridSpec,
+from walker_dp_controller.problems.planar import (PAPER_PLANAR_EQUILIBRIA, PAPER_VELOCITIES, PlanarGridSpec,
                                            PlanarProblem)
 
 PAPER = np.array(PAPER_PLANAR_EQUILIBRIA)
@@ -51,7 +51,7 @@ def test_equilibrium_ankle_torque_rises_until_it_saturates(shipped):
 
 
 def test_equilibria_are_fixed_points_of_the_return_map(shipped):
-    from walker_dp_controller.equilibrium import planar_return_map
+    from walker_dp_controller.problems.planar import planar_return_map
     for p in shipped:
         x = p.equilibrium["top_pitch_rate"]
         r, _ = planar_return_map(p, np.array([x]))

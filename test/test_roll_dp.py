@@ -6,7 +6,9 @@ import sys
 import numpy as np
 import pytest
 
-from walker_dp_controller import roll_problem as rp
+from walker_dp_controller.analysis import roll as ar
+from walker_dp_controller.design import design_library, save_library
+from walker_dp_controller.problems import roll as rp
 from walker_dp_controller.dp.solver import SolverOptions, _masked_cost, q_values, solve
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
@@ -68,7 +70,8 @@ def test_mirror_shortcut_is_exact():
 
 @pytest.fixture(scope="module")
 def small_library():
-    return rp.design_roll_library(rp.RollProblem(grid=SMALL), velocities=(2.0,), workers=1)
+    table = rp.build_roll_table(grid=SMALL, workers=1)
+    return design_library(rp.RollProblem(grid=SMALL), (2.0,), table=table, workers=1)
 
 
 def test_policy_is_mirror_odd_and_files_round_trip(small_library, tmp_path):
@@ -82,7 +85,7 @@ def test_policy_is_mirror_odd_and_files_round_trip(small_library, tmp_path):
     walk[:, sr.shape[1] // 2, sr.shape[2] // 2] = False
     assert walk.sum() > 100
     np.testing.assert_allclose(sr[walk], -sr[:, ::-1, ::-1][walk], atol=1e-12)
-    rp.save_library(pols, tmp_path)
+    save_library(pols, tmp_path)
     lib = PolicyLibrary.load(tmp_path)
     back = lib.policies[0]
     x = [0.9, 0.05, -0.1]
@@ -127,7 +130,7 @@ def test_shipped_library_equilibria_and_cli():
 @needs_shipped
 def test_shipped_policy_recovers_from_a_roll_perturbation():
     lib = PolicyLibrary.load(SHIPPED)
-    pol = rp.fig7_policy(lib)
+    pol = ar.fig7_policy(lib)
     w = pol.equilibrium["top_pitch_rate"]
     run = rp.run_roll(pol, w, 0.1, 0.2, n_steps=50)
     assert not run.fell
@@ -141,13 +144,13 @@ def test_shipped_policy_recovers_from_a_roll_perturbation():
 def test_shipped_library_shows_the_papers_claims():
     from walker_sim.models.roll import RollParams
     lib = PolicyLibrary.load(SHIPPED)
-    pol = rp.fig7_policy(lib)
-    fit = rp.plane_fit(pol, rp.FIG7_PITCH_RATE)
+    pol = ar.fig7_policy(lib)
+    fit = ar.plane_fit(pol, ar.FIG7_PITCH_RATE)
     assert fit["r2"] > 0.9                          # Fig. 7: nearly linear in roll and roll rate
     assert fit["k_roll"] > 0 and fit["k_rate"] > 0   # the foot goes to the side the hip leans and moves
     # the zero-placement line runs along the no-effort direction, alpha = sqrt(m g l / I), not m g l / I
     a = RollParams().alpha
     assert abs(fit["k_roll"] / fit["k_rate"] - a) < 0.2 * a
-    g = rp.gain_vs_pitch_rate(pol, [0.4, 0.6, 1.2, 1.6])
+    g = ar.gain_vs_pitch_rate(pol, [0.4, 0.6, 1.2, 1.6])
     k = g["k_rate"]
     assert k[0] > k[1] > k[2] and k[2] >= k[3] - 1e-9  # Fig. 8: the gain rises below 1 rad/s

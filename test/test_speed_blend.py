@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from walker_dp_controller.equilibrium import planar_equilibrium
+from walker_dp_controller.problems.planar import planar_equilibrium
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 
@@ -50,7 +50,7 @@ def _all_ordered_pairs(n):
 
 
 def test_transitions_between_any_two_speeds_never_fall(lib):
-    from walker_dp_controller.compare import speed_transitions
+    from walker_dp_controller.analysis.compare import speed_transitions
     lo, hi = lib.speed_range
     speeds = list(np.linspace(lo, hi, 22)[1:-1])
     walk = _all_ordered_pairs(len(speeds))

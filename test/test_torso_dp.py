@@ -6,9 +6,9 @@ from walker_sim.models import torso
 from walker_sim.models.torso import TorsoParams
 from walker_dp_controller.dp.solver import SolverOptions, build_table, solve
 from walker_dp_controller.policy import PolicyLibrary, load_policy
-from walker_dp_controller.torso_problem import (TorsoGridSpec, TorsoProblem, build_torso_table,
-                                                design_torso_library, equilibria, restrict_table,
-                                                servo_tracking)
+from walker_dp_controller.design import design_libraries, design_library
+from walker_dp_controller.problems.torso import (TorsoGridSpec, TorsoProblem, build_torso_table, equilibria,
+                                                 refine_policies, restrict_table, servo_tracking)
 
 P = TorsoParams()
 TINY = TorsoGridSpec(n_pitch_rates=7, torso_lo=-0.2, torso_hi=0.4, torso_state_step=0.2,
@@ -81,7 +81,7 @@ def test_policy_and_value_iteration_agree_on_the_torso_table(table):
 
 def test_design_save_load_and_equilibrium_is_a_fixed_point(table, tmp_path):
     prob = TorsoProblem(P, TINY)
-    pols, timings = design_torso_library(prob, (1.0, 3.0), tmp_path, table=table)
+    pols, timings = design_library(prob, (1.0, 3.0), tmp_path, table=table)
     assert len(timings["solve_seconds"]) == 2
     lib = PolicyLibrary.load(tmp_path)
     assert lib.model == "torso" and len(lib.policies) == 2
@@ -101,10 +101,22 @@ def test_design_save_load_and_equilibrium_is_a_fixed_point(table, tmp_path):
 
 def test_vertical_design_holds_the_torso_at_zero(table):
     prob = TorsoProblem(P, TINY, vertical=True)
-    pols, _ = design_torso_library(prob, (2.0,), table=table)
+    pols, _ = design_library(prob, (2.0,), table=table)
     assert pols[0].model == "torso-vertical"
     assert np.all(pols[0].actions["torso_target"] == 0.0)
     assert pols[0].equilibrium["torso_angle"] == 0.0
+
+
+def test_both_sets_from_one_table_match_their_own_designs(table, tmp_path):
+    """What `walker_dp solve --model torso --vertical-out DIR` does: torso-vertical on the torso table."""
+    probs = [TorsoProblem(P, TINY), TorsoProblem(P, TINY, vertical=True)]
+    done, shared = design_libraries(probs, (2.0,), [tmp_path / "torso", tmp_path / "torso_vertical"], table=table)
+    assert shared is table and done[1][1]["table_seconds"] == 0.0
+    for prob, (pols, _), d in zip(probs, done, ("torso", "torso_vertical")):
+        alone, _ = design_library(prob, (2.0,), table=table)
+        np.testing.assert_array_equal(pols[0].value, alone[0].value)
+        assert pols[0].equilibrium == alone[0].equilibrium
+        assert PolicyLibrary.load(tmp_path / d).model == prob.model
 
 
 def test_servo_tracking_report(table):
@@ -114,7 +126,6 @@ def test_servo_tracking_report(table):
 
 
 def test_local_refinement_never_raises_the_cost_to_go(table):
-    from walker_dp_controller.torso_problem import refine_policies
     prob = TorsoProblem(P, TINY)
     cost = prob.cost(prob.cost_terms(table), 2.0)
     V0, p0, _ = solve(table, cost, SolverOptions())
@@ -127,7 +138,6 @@ def test_local_refinement_never_raises_the_cost_to_go(table):
 
 
 def test_refinement_with_a_short_list_of_table_actions_is_still_exact(table):
-    from walker_dp_controller.torso_problem import refine_policies
     prob = TorsoProblem(P, TINY)
     solved = [solve(table, prob.cost(prob.cost_terms(table), v), SolverOptions())[:2] for v in (1.0, 4.0)]
     full = refine_policies(prob, table, [1.0, 4.0], solved, dtype=np.float64, keep=10 ** 6)

@@ -5,22 +5,26 @@ import math
 import numpy as np
 import pytest
 
+from walker_sim import walkers
 from walker_sim.models import torso
-from walker_dp_controller import torso_cli
+from walker_dp_controller.analysis.torso import torso_use
+from walker_dp_controller.cli_support import load_library
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import INDEX_NAME
-from walker_dp_controller.torso_problem import (TORSO_VELOCITIES, TorsoGridSpec, clip_action,
-                                                run_torso_schedule, torso_use)
+from walker_dp_controller.problems import torso as tp
+from walker_dp_controller.problems.base import PLANAR_KEYS
+from walker_dp_controller.problems.torso import (TORSO_VELOCITIES, TorsoGridSpec, clip_action,
+                                                 run_torso_schedule)
 
 
 @pytest.fixture(scope="module")
 def libs():
-    return torso_cli.load_library("torso"), torso_cli.load_library("torso-vertical")
+    return load_library("torso"), load_library("torso-vertical")
 
 
 def test_shipped_directories_are_complete_and_small():
     total = 0
-    for model in torso_cli.MODEL_NAMES:
+    for model in walkers.walkers_of_body("torso"):
         d = default_policy_dir(model)
         assert d.name == model.replace("-", "_")
         index = json.loads((d / INDEX_NAME).read_text())
@@ -39,15 +43,19 @@ def test_policies_were_made_at_the_stated_resolution(libs):
             assert p.equilibrium["converged"]
 
 
+def _rows(lib):
+    return [tp.equilibrium_row(p) for p in sorted(lib.policies, key=lambda p: p.v)]
+
+
 def test_equilibria_rows_have_the_planar_keys_and_torso_angle(libs):
     for lib in libs:
-        rows = torso_cli.equilibria_rows(lib)
+        rows = _rows(lib)
         assert len(rows) == len(TORSO_VELOCITIES)
         for r in rows:
-            assert set(r) == set(torso_cli.PLANAR_KEYS) | {"torso_angle"}
+            assert set(r) == {"v", *PLANAR_KEYS, "torso_angle"}
             assert 0 < r["top_pitch_rate"] < 3 and 0 < r["step_angle"] < 1 and abs(r["ankle_torque"]) <= 1
             assert r["forward_speed"] == pytest.approx(2 * math.sin(r["step_angle"] / 2) / r["step_time"])
-    assert all(r["torso_angle"] == 0.0 for r in torso_cli.equilibria_rows(libs[1]))
+    assert all(r["torso_angle"] == 0.0 for r in _rows(libs[1]))
 
 
 def test_stored_equilibria_are_fixed_points_of_the_step_map(libs):
@@ -83,23 +91,24 @@ def test_claim_fall_of_step_angle_is_reduced(libs):
 
 
 def test_stepmap_json_contract():
-    out = torso_cli.stepmap_json({"pitch_rate": 1.0, "torso_angle": 0.1},
+    out = tp.stepmap_json({"pitch_rate": 1.0, "torso_angle": 0.1},
                                  {"step_angle": 0.6, "ankle_torque": 0.5, "torso_target": 0.1})
     assert set(out) == {"next_state", "step_time", "fell", "reason"}
     assert set(out["next_state"]) == {"pitch_rate", "torso_angle", "torso_rate"}
     assert out["fell"] is False and out["reason"] == "ok"
     assert 0.8 < out["next_state"]["pitch_rate"] < 1.3 and abs(out["next_state"]["torso_angle"] - 0.1) < 0.01
-    fell = torso_cli.stepmap_json({"pitch_rate": 0.0, "torso_angle": 0.0},
+    fell = tp.stepmap_json({"pitch_rate": 0.0, "torso_angle": 0.0},
                                   {"step_angle": 0.5, "ankle_torque": -0.5, "torso_target": 0.0})
     assert fell["fell"] is True and fell["reason"] == "fell_back" and fell["next_state"]["pitch_rate"] is None
-    bad = torso_cli.stepmap_json({"pitch_rate": 1.0, "torso_angle": 0.0},
+    bad = tp.stepmap_json({"pitch_rate": 1.0, "torso_angle": 0.0},
                                  {"step_angle": 0.5, "ankle_torque": 0.0, "torso_target": 3.0})
     assert bad["reason"] == "invalid"
 
 
-def test_models_are_added_once():
-    assert torso_cli.add_torso_models(("planar",)) == ("planar", "torso", "torso-vertical")
-    assert torso_cli.add_torso_models(("planar", "torso")) == ("planar", "torso", "torso-vertical")
+def test_models_are_listed_once():
+    assert walkers.names() == ("planar", "torso", "torso-vertical", "roll")
+    assert tp.VARIANTS == ("torso", "torso-vertical")
+    assert {walkers.get(m).problem_module() for m in tp.VARIANTS} == {tp}
 
 
 def test_closed_loop_from_standing_reaches_the_equilibrium_and_uses_the_torso(libs):

@@ -6,21 +6,29 @@ Subcommands (units: rad, rad/s, N m, s, m/s):
 * ``equilibria``  closed-loop equilibrium of every policy (JSON with ``--json``)
 * ``stepmap``     one TOP-to-TOP step of the model
 * ``simulate``    the offline closed loop over a velocity schedule, with the settle table
-* ``plot``        the paper's figures (Figs. 3-6) as PNG
+* ``plot``        the paper's figures as PNG (planar Figs. 3-6, roll 7-8, torso 9-11)
+* ``claims``      the paper's Section IV claims measured on the roll library (JSON)
 * ``plot-bag``    a Fig. 6-style figure from a recorded bag
 * ``sweep``       policy libraries over grids of cost weights / model parameters, on Dask
 * ``sweep-report`` trade-off figures and a markdown summary of a sweep
 * ``robustness``  pushes, terrain, model mismatch, TOP noise and basins of every policy
+
+``--model`` names a walker of the registry (:mod:`walker_sim.walkers`); each
+subcommand dispatches to the walker's problem module
+(:mod:`walker_dp_controller.problems`: its ``problem``, ``stepmap_json``,
+``equilibrium_row``, ``CLOSED_LOOP`` ...) or to the analysis module it names.
 """
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import sys
 from pathlib import Path
 
-from .cli_support import EXIT_BAD_INPUT, EXIT_FAILED, CliError, load_library, write_report  # noqa: F401
+from walker_sim import walkers
+from .cli_support import EXIT_BAD_INPUT, EXIT_FAILED, CliError, check_model, load_library, write_report  # noqa: F401
 
 
 def _floats(text: str) -> list:
@@ -53,59 +61,50 @@ def _assignments(items, allowed, what) -> dict:
     return out
 
 
-from . import torso_cli  # noqa: E402  (pure: imports its heavy parts lazily)
-
-from . import roll_cli  # noqa: E402  (pure: imports its heavy parts lazily)
-
-MODELS = roll_cli.add_roll_models(torso_cli.add_torso_models(("planar",)))
+def _walker(args):
+    """The registered walker of ``--model`` (CliError naming the choices otherwise)."""
+    return check_model(args.model)
 
 
-def _check_model(args):
-    if args.model not in MODELS:
-        raise CliError(f"model {args.model!r} is not available in this build; use --model "
-                       f"{' or '.join(MODELS)}")
-
-
-def _problem(args):
-    from .problems import PlanarGridSpec, get_problem
-    _check_model(args)
-    if args.states < 2 or not (0 < args.step_angle_step < 0.5) or not (0 < args.torque_step <= 1):
-        raise CliError("grid options out of range: --states >= 2, 0 < --step-angle-step < 0.5 rad, "
-                       "0 < --torque-step <= 1 N m")
-    grid = PlanarGridSpec(n_states=args.states, step_angle_step=args.step_angle_step,
-                          torque_step=args.torque_step)
-    return get_problem(args.model, grid=grid)
+def _module(args):
+    """The problem module of ``--model`` (the registry's per-walker hooks)."""
+    return _walker(args).problem_module()
 
 
 def _library(args):
-    _check_model(args)
     return load_library(args.model, args.policies)
 
 
+def _analysis(args):
+    return importlib.import_module(_module(args).ANALYSIS)
+
+
 def cmd_solve(args):
-    from .design import design_library
+    from .design import design_libraries, design_library
     from .dp.solver import SolverOptions
-    from .problems import PAPER_VELOCITIES
-    velocities = args.velocities or list(PAPER_VELOCITIES)
+    mod = _module(args)
+    velocities = args.velocities or list(mod.VELOCITIES)
     if any(v <= 0 for v in velocities):
         raise CliError("velocities must be positive (m/s)")
-    _check_model(args)
-    if roll_cli.is_roll_model(args.model):
-        pols, timings = roll_cli.solve(args.out, args.velocities, discount=args.discount,
-                                       method=args.method, progress=not args.quiet)
-        print(f"transition table: {timings['table_seconds']:.1f} s; solves: {sum(timings['solve_seconds']):.1f} s "
-              f"for {len(pols)} roll policies; wrote {args.out}")
-        return 0
-    if torso_cli.is_torso_model(args.model):
-        pols, timings = torso_cli.solve(args.model, args.out, args.velocities, discount=args.discount,
-                                        method=args.method, progress=not args.quiet)
-        print(f"solved {len(pols)} {args.model} policies; wrote {args.out}")
-        return 0
-    problem = _problem(args)
+    kw = {}
+    if hasattr(mod, "grid_from_args"):
+        try:
+            kw["grid"] = mod.grid_from_args(args)
+        except ValueError as e:
+            raise CliError(str(e)) from None
     opts = SolverOptions(discount=args.discount, method=args.method)
-    pols, timings = design_library(problem, velocities, args.out, opts, progress=not args.quiet)
-    print(f"transition table: {timings['table_seconds']:.2f} s; "
-          f"solves: {sum(timings['solve_seconds']):.2f} s for {len(pols)} policies; wrote {args.out}")
+    problem = mod.problem(args.model, **kw)
+    if args.vertical_out:
+        if args.model != "torso":
+            raise CliError("--vertical-out goes with --model torso (torso-vertical solves on its table)")
+        done, _ = design_libraries([problem, mod.problem("torso-vertical", **kw)], velocities,
+                                   [args.out, args.vertical_out], opts, progress=not args.quiet)
+    else:
+        done = [design_library(problem, velocities, args.out, opts, progress=not args.quiet)]
+    for (pols, timings), out in zip(done, (args.out, args.vertical_out)):
+        print(f"transition table: {timings['table_seconds']:.2f} s; "
+              f"solves: {sum(timings['solve_seconds']):.2f} s for {len(pols)} {pols[0].model} policies; "
+              f"wrote {out}")
     return 0
 
 
@@ -120,102 +119,46 @@ def cmd_solve_stand(args):
     return 0
 
 
-def _equilibrium_rows(lib):
-    rows = []
-    for p in sorted(lib.policies, key=lambda p: p.v):
-        e = p.equilibrium
-        rows.append({"v": p.v, "top_pitch_rate": e["top_pitch_rate"], "step_angle": e["step_angle"],
-                     "ankle_torque": e["ankle_torque"], "step_time": e["step_time"],
-                     "forward_speed": e["forward_speed"]})
-    return rows
-
-
 def cmd_equilibria(args):
-    if roll_cli.is_roll_model(args.model):
-        rows = roll_cli.equilibria_rows(_library(args))
-        print(json.dumps(rows, indent=2) if args.json else roll_cli.format_equilibria(rows))
-        return 0
-    if torso_cli.is_torso_model(args.model):
-        rows = torso_cli.equilibria_rows(_library(args))
-        print(json.dumps(rows, indent=2) if args.json else torso_cli.format_equilibria(rows, args.model))
-        return 0
-    rows = _equilibrium_rows(_library(args))
-    if args.json:
-        print(json.dumps(rows, indent=2))
-        return 0
-    from .problems import PAPER_PLANAR_EQUILIBRIA, PAPER_VELOCITIES
-    paper = dict(zip(PAPER_VELOCITIES, PAPER_PLANAR_EQUILIBRIA)) if args.model == "planar" else {}
-    print(f"{'v':>6} {'TOP rate':>9} {'paper':>6} {'step':>6} {'torque':>7} {'T':>6} {'speed':>6}")
-    for r in rows:
-        pp = paper.get(r["v"])
-        print(f"{r['v']:6.2f} {r['top_pitch_rate']:9.3f} {pp if pp is not None else float('nan'):6.2f} "
-              f"{r['step_angle']:6.3f} {r['ankle_torque']:7.3f} {r['step_time']:6.3f} {r['forward_speed']:6.3f}")
+    mod = _module(args)
+    rows = [mod.equilibrium_row(p) for p in sorted(_library(args).policies, key=lambda p: p.v)]
+    print(json.dumps(rows, indent=2) if args.json else mod.format_equilibria(rows, args.model))
     return 0
 
 
 def cmd_stepmap(args):
-    from walker_sim.models import planar
-    _check_model(args)
-    if roll_cli.is_roll_model(args.model):
-        st = _assignments(args.state, roll_cli.STATE_NAMES, "state")
-        ac = _assignments(args.action, roll_cli.ACTION_NAMES, "action")
+    mod = _module(args)
+    st = _assignments(args.state, mod.STATE_NAMES, "state")
+    ac = _assignments(args.action, mod.ACTION_NAMES, "action")
+    if hasattr(mod, "check_stepmap_input"):
         try:
-            roll_cli.check_stepmap_input(st, ac)
+            mod.check_stepmap_input(st, ac)
         except ValueError as e:
             raise CliError(f"{e}; give values inside the model's ranges") from None
-        out = roll_cli.stepmap_json(st, ac)
-        print(json.dumps(out) if args.json else out)
-        return 0
-    if torso_cli.is_torso_model(args.model):
-        st = _assignments(args.state, torso_cli.STATE_NAMES, "state")
-        ac = _assignments(args.action, torso_cli.ACTION_NAMES, "action")
-        out = torso_cli.stepmap_json(st, ac)
-        print(json.dumps(out) if args.json else out)
-        return 0
-    st = _assignments(args.state, ("pitch_rate",), "state")
-    ac = _assignments(args.action, ("step_angle", "ankle_torque"), "action")
-    r = planar.step_map(st["pitch_rate"], ac["step_angle"], ac["ankle_torque"])
-    fell = bool(r.fell)
-    out = {"next_state": {"pitch_rate": None if fell else float(r.next_pitch_rate)},
-           "step_time": None if fell else float(r.step_time),
-           "fell": fell, "reason": planar.REASONS[int(r.reason)]}
-    if args.json:
-        print(json.dumps(out))
-    else:
-        print(out)
+    out = mod.stepmap_json(st, ac)
+    print(json.dumps(out) if args.json else out)
     return 0
 
 
 def _schedule_run(args):
-    from .closed_loop import run_schedule, settle_table
-    if roll_cli.is_roll_model(args.model):
-        raise CliError("the velocity-schedule closed loop is not available for --model roll; "
-                       "`python -m walker_dp_controller.roll_cli check` runs its roll-recovery closed loop")
+    from .closed_loop import loop_of, run_schedule, settle_table
+    try:
+        loop = loop_of(_walker(args).name)
+    except ValueError as e:
+        raise CliError(f"{e}; `walker_dp claims --model {args.model}` runs its roll-recovery closed loop") from None
     lib = _library(args)
     try:
-        for v in args.schedule:
-            lib.by_v(v)
+        run = run_schedule(lib, args.schedule, args.hold, initial_pitch_rate=args.initial_pitch_rate, loop=loop)
     except KeyError as e:
         raise CliError(f"{e.args[0]}; the schedule names policies by their design v") from None
-    if torso_cli.is_torso_model(args.model):
-        run, rows = torso_cli.simulate(lib, args.schedule, args.hold, args.initial_pitch_rate)
-        return lib, run, rows
-    run = run_schedule(lib, args.schedule, args.hold, initial_pitch_rate=args.initial_pitch_rate)
-    return lib, run, settle_table(run)
+    return loop, run, settle_table(run)
 
 
 def cmd_simulate(args):
-    from .closed_loop import format_settle_table
-    _lib, run, rows = _schedule_run(args)
-    if args.json and torso_cli.is_torso_model(args.model):
-        print(json.dumps(torso_cli.run_json(run, rows)))
-    elif args.json:
-        print(json.dumps({"fell": run.fell, "fall_reason": run.fall_reason, "segments": rows,
-                          "tops": {"time": run.top_time.tolist(),
-                                   "pitch_rate": run.top_pitch_rate.tolist(),
-                                   "desired_pitch_rate": run.desired_pitch_rate.tolist(),
-                                   "step_angle": run.step_angle.tolist(),
-                                   "ankle_torque": run.ankle_torque.tolist()}}))
+    from .closed_loop import format_settle_table, run_json
+    loop, run, rows = _schedule_run(args)
+    if args.json:
+        print(json.dumps(run_json(run, rows, loop)))
     else:
         print(format_settle_table(rows))
         if run.fell:
@@ -224,108 +167,29 @@ def cmd_simulate(args):
 
 
 def cmd_plot(args):
-    from . import figures
-    from .closed_loop import format_settle_table
-    _check_model(args)
-    if roll_cli.is_roll_model(args.model):
-        from .policy import PolicyFileError
-        try:
-            res = roll_cli.plot(args.out, args.policies)
-        except PolicyFileError as e:
-            raise CliError(f"cannot load policies: {e}", EXIT_FAILED) from None
-        print(json.dumps(res["claims"], indent=2, default=float))
-        for f in res["files"]:
-            print(f"wrote {f}")
-        return 0
-    if torso_cli.is_torso_model(args.model):
-        # Figs. 9-11 have their own schedules (the paper's); --policies is the root of both sets
-        res = torso_cli.plot(args.out, *((Path(args.policies) / "torso", Path(args.policies) / "torso_vertical")
-                                         if args.policies else ()))
-        print(res["fig9_settle"])
-        print(res["fig11_settle"])
-        print(json.dumps(res["claims"], indent=2))
-        for f in res["files"]:
-            print(f"wrote {f}")
-        return 0
-    lib, run, rows = _schedule_run(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    written = figures.planar_figures(lib, run, out)
-    from .standing import load_standing_law, run_walk_stop_stand
-    try:
-        law = load_standing_law()
-    except Exception as e:  # noqa: BLE001 - the figure is optional, say why it is missing
-        print(f"no standing law ({e}); skipping the stop/stand figure", file=sys.stderr)
-    else:
-        ss = run_walk_stop_stand(lib.policies[-1], law, resume_policy=lib.by_v(2.5) if any(
-            p.v == 2.5 for p in lib.policies) else lib.policies[0], slow_policy=lib.policies[0],
-            walk_for=5.0, stand_for=60.0, walk_again=8.0, record_every=5)
-        written.append(figures.fig_stop_stand(ss, out / "fig_stop_stand.png"))
-    table = format_settle_table(rows)
-    (out / "fig6_settle_table.md").write_text(table + "\n")
-    print(table)
-    for w in written:
-        print(f"wrote {w}")
-    return 0
+    return _analysis(args).plot(args)
+
+
+def cmd_claims(args):
+    mod = _analysis(args)
+    if not hasattr(mod, "claims_command"):
+        raise CliError(f"claims covers the roll walker; --model {args.model} is not supported "
+                       f"(`walker_dp plot --model {args.model}` prints its claims)")
+    return mod.claims_command(args)
 
 
 def cmd_compare(args):
-    from .compare import compare, format_comparison
-    if roll_cli.is_roll_model(args.model):
-        raise CliError("compare covers the planar walker; --model roll is not supported")
+    from .analysis.compare import compare, format_comparison
+    if _walker(args).name != "planar":
+        raise CliError(f"compare covers the planar walker; --model {args.model} is not supported")
     lib = _library(args)
     print(format_comparison(compare(lib)))
     return 0
 
 
-ROBUSTNESS_OUT = {"planar": "docs/robustness.md", "torso": "docs/robustness_torso.md",
-                  "torso-vertical": "docs/robustness_torso_vertical.md", "roll": "docs/robustness_roll.md"}
-
-
 def cmd_robustness(args):
-    _check_model(args)
-    if args.out is None:
-        args.out = ROBUSTNESS_OUT[args.model]
-    if args.model == "planar":
-        from .robustness import cmd_robustness as run
-        return run(args)
-    if args.controllers is not None and args.controllers != "dp":
-        raise CliError(f"--controllers: the {args.model} walker has DP tables only (the linear laws "
-                       f"are for the planar walker); leave it out or give dp")
-    return _robustness_report(args)
-
-
-def _robustness_report(args) -> int:
-    """``walker_dp robustness --model torso|torso-vertical|roll``: the DP tables' report."""
-    import time
-    from dataclasses import replace
-    if args.model == "roll":
-        from . import robustness_roll as rb
-        spec_cls = rb.RollRobustnessSpec
-    else:
-        from . import robustness_torso as rb
-        spec_cls = rb.TorsoRobustnessSpec
-    lib = _library(args)
-    spec = spec_cls.quick() if args.quick else spec_cls()
-    if args.no_sim_check:
-        spec = replace(spec, sim_check_v=())
-    out = Path(args.out)
-    t0 = time.perf_counter()
-
-    def progress(kind, v):
-        if not args.quiet:
-            at = "" if v is None else f" v={v:g}"     # the torso loop batches every policy at once
-            print(f"  {kind}{at} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
-
-    results = rb.evaluate_library(lib, spec, progress=progress)
-    # the held-vertical set is the torso report's other library: its own figure names
-    vertical = args.model == "torso-vertical"
-    fig_kw = {"prefix": "robustness_torso_vertical"} if vertical else {}
-    written = rb.write_figures(results, spec, out.parent / "figures", **fig_kw)
-    command = f"walker_dp robustness --model {args.model}" + (" --quick" if args.quick else "")
-    text = rb.format_report(results, spec, time.perf_counter() - t0, command,
-                            **({"figure_prefix": fig_kw["prefix"]} if vertical else {}))
-    return write_report(out, text, written)
+    from .analysis.robustness import run_command
+    return run_command(args)
 
 
 def cmd_sweep(args):
@@ -384,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     def model_arg(sp):
         sp.add_argument("--model", default="planar",
-                        help="walker model: planar, torso, torso-vertical (torso held vertical) or roll (3D, with roll)")
+                        help="walker model: " + "; ".join(f"{w.name} ({w.summary})" for w in walkers.WALKERS.values()))
 
     def grid_args(sp):
         sp.add_argument("--states", type=int, default=301,
@@ -413,6 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--discount", type=float, default=0.99, help="discount per step (default 0.99)")
     s.add_argument("--method", choices=("policy_iteration", "value_iteration"), default="policy_iteration")
     s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--vertical-out", metavar="DIR",
+                   help="with --model torso: also solve torso-vertical into DIR from the same transition "
+                        "table (how the shipped torso and torso_vertical sets are made)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_solve)
 
@@ -450,6 +317,13 @@ def build_parser() -> argparse.ArgumentParser:
     schedule_args(pl)
     pl.add_argument("--out", required=True, help="output directory for the PNG files")
     pl.set_defaults(func=cmd_plot)
+
+    cl = sub.add_parser("claims", help="the paper's Section IV claims on the roll library (JSON): plane fit, "
+                                       "gains, alpha, recovery set")
+    model_arg(cl)
+    policies_arg(cl)
+    cl.add_argument("--no-recovery", action="store_true", help="skip the closed-loop recovery set")
+    cl.set_defaults(func=cmd_claims)
 
     cp = sub.add_parser("compare", help="DP tables vs gain-scheduled linear laws vs LQR, same scenarios")
     model_arg(cp)

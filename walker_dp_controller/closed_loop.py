@@ -1,17 +1,18 @@
-"""Offline closed loop: the 1 ms simulator driven by a policy library (no ROS).
+"""Offline closed loop: a 1 ms simulator driven by a policy library (no ROS).
 
 This is what the ROS nodes do across processes, in one loop: at every TOP the
-active policy (chosen by a velocity schedule) is looked up at the TOP pitch
-rate and its actions are held until the next TOP.
+active policy (chosen by a velocity schedule) is looked up at the TOP state
+and its actions are held until the next TOP.  One runner serves every walker;
+what differs (the simulator, what is observed at TOP, how the actions are
+clipped and what else is logged) is the walker's :class:`Loop`, the
+``CLOSED_LOOP`` of its problem module.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
-
-from walker_sim.models.planar import PlanarParams
-from walker_sim.simulator import Simulator
 
 # The paper's Fig. 6: v switched every 5 s, starting from standing.
 FIG6_SCHEDULE = (2.5, 1.0, 5.0, 0.75, 10.0, 2.5)
@@ -36,38 +37,108 @@ class ClosedLoopRun:
     duration: float = 0.0
 
 
-def run_schedule(library, schedule=FIG6_SCHEDULE, hold=FIG6_HOLD, params=PlanarParams(),
-                 initial_pitch_rate: float = 0.0, controller=None) -> ClosedLoopRun:
+@dataclass(frozen=True)
+class Loop:
+    """One walker's hooks of the closed loop.
+
+    simulator(params, initial_pitch_rate, **initial) -> a 1 ms simulator;
+    params() -> the default model params;
+    observe(sim, pitch_rate) -> what is read at a TOP, the lookup state first;
+    act(policy, observed, params) -> the actions, in ``set_action`` order;
+    extras(policy, observed, actions) -> the walker's own per-TOP columns,
+    named ``extra_names`` in ``run_cls``; trace(sim) -> one row of the
+    ``trace_names`` columns, sampled every ``trace_every`` ticks at a tick
+    boundary; json_tops(run) -> the walker's own ``tops`` keys of
+    ``walker_dp simulate --json``.
+    """
+
+    simulator: Callable
+    params: Callable
+    observe: Callable
+    act: Callable
+    run_cls: type = ClosedLoopRun
+    extras: Callable | None = None
+    extra_names: tuple = ()
+    trace: Callable | None = None
+    trace_names: tuple = ()
+    json_tops: Callable | None = None
+
+
+def run_tops(sim, answer, keep_going, on_tick=None):
+    """The closed-loop core: ``answer(0.0, None)``, then advance and answer every TOP.
+
+    ``answer(time, event)`` sets the next action; the loop runs while the
+    walker stands and ``keep_going()``; ``on_tick()`` follows every advance.
+    """
+    answer(0.0, None)
+    while keep_going() and not sim.fallen:
+        for ev in sim.advance():
+            if ev.kind == "top":
+                answer(ev.time, ev)
+        if on_tick is not None:
+            on_tick()
+
+
+def loop_of(model: str) -> Loop:
+    """The closed-loop hooks of a registered walker (ValueError if it has none)."""
+    from walker_sim import walkers
+    loop = getattr(walkers.get(model).problem_module(), "CLOSED_LOOP", None)
+    if loop is None:
+        raise ValueError(f"the velocity-schedule closed loop is not available for --model {model}")
+    return loop
+
+
+def run_schedule(library, schedule=FIG6_SCHEDULE, hold=FIG6_HOLD, params=None,
+                 initial_pitch_rate: float = 0.0, controller=None, loop: Loop | None = None,
+                 trace_every: int = 10, **initial) -> ClosedLoopRun:
     """Simulate ``len(schedule) * hold`` seconds, switching to policy ``schedule[k]`` at ``k * hold``.
 
-    ``controller(policy, pitch_rate) -> (step_angle, ankle_torque)`` defaults
-    to the policy's interpolated table lookup.
+    ``loop`` defaults to the hooks of ``library.model`` (planar for a
+    library without one).  ``controller(policy, *state) -> actions`` replaces
+    the walker's clipped table lookup (the linear laws use it); ``initial``
+    holds the walker's other initial TOP coordinates (``initial_torso_angle``).
     """
-    sim = Simulator(params, initial_pitch_rate)
+    loop = loop or loop_of(getattr(library, "model", "planar"))
+    params = params if params is not None else loop.params()
+    sim = loop.simulator(params, initial_pitch_rate, **initial)
     duration = len(schedule) * hold
     segments = [(k * hold, (k + 1) * hold, float(v)) for k, v in enumerate(schedule)]
     policies = [library.by_v(v) for v in schedule]
-    ctrl = controller or (lambda pol, x: pol.action(x))
-    rows = []
+    act = loop.act if controller is None else (lambda pol, obs, p: controller(pol, *obs[:1]))
+    rows, trace = [], []
     end_ticks = int(round(duration / params.dt))
 
-    def answer(t, x):
-        k = min(int(t // hold), len(schedule) - 1)
-        pol = policies[k]
-        phi, tau = ctrl(pol, x)
-        sim.set_action(phi, tau)
-        hs = sim.hip_state()
-        rows.append((t, x, pol.equilibrium["top_pitch_rate"], pol.v, phi, tau, hs.hip_x))
+    def answer(t, ev):
+        if t >= duration:
+            return
+        pol = policies[min(int(t // hold), len(schedule) - 1)]
+        obs = loop.observe(sim, sim.omega if ev is None else ev.pitch_rate)
+        a = act(pol, obs, params)
+        sim.set_action(*a)
+        rows.append((t, obs[0], pol.equilibrium["top_pitch_rate"], pol.v, a[0], a[1], sim.hip_state().hip_x)
+                    + (tuple(loop.extras(pol, obs, a)) if loop.extras else ()))
 
-    answer(0.0, sim.omega)
-    while sim.ticks < end_ticks and not sim.fallen:
-        for ev in sim.advance():
-            if ev.kind == "top" and ev.time < duration:
-                answer(ev.time, ev.pitch_rate)
-    cols = list(zip(*rows)) if rows else [[]] * 7
-    arr = [np.asarray(c, dtype=float) for c in cols]
-    return ClosedLoopRun(*arr, segments=segments, fell=sim.fallen, fall_reason=sim.fall_reason,
-                         duration=duration)
+    def sample():
+        if sim.at_boundary and sim.ticks % trace_every == 0:
+            trace.append(loop.trace(sim))
+
+    run_tops(sim, answer, lambda: sim.ticks < end_ticks, sample if loop.trace else None)
+    n = 7 + len(loop.extra_names)
+    cols = [np.asarray(c, dtype=float) for c in (zip(*rows) if rows else [[]] * n)]
+    tr = [np.asarray(c, dtype=float) for c in zip(*trace)] if trace else [np.empty(0)] * len(loop.trace_names)
+    return loop.run_cls(*cols[:7], segments=segments, fell=sim.fallen, fall_reason=sim.fall_reason,
+                        duration=duration, **dict(zip(loop.extra_names, cols[7:])),
+                        **dict(zip(loop.trace_names, tr)))
+
+
+def run_json(run, rows, loop: Loop | None = None) -> dict:
+    """The ``walker_dp simulate --json`` object: fell, segments and the per-TOP columns."""
+    tops = {"time": run.top_time.tolist(), "pitch_rate": run.top_pitch_rate.tolist(),
+            "desired_pitch_rate": run.desired_pitch_rate.tolist(),
+            "step_angle": run.step_angle.tolist(), "ankle_torque": run.ankle_torque.tolist()}
+    if loop is not None and loop.json_tops is not None:
+        tops.update(loop.json_tops(run))
+    return {"fell": run.fell, "fall_reason": run.fall_reason, "segments": rows, "tops": tops}
 
 
 def settle_table(run: ClosedLoopRun, tol: float = SETTLE_TOL) -> list:

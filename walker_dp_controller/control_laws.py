@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .equilibrium import planar_equilibrium
+from .problems.planar import planar_equilibrium
 from .linear_laws import LinearLibrary
 
 CONTROLLER_TYPES = ("dp", "gain_scheduled", "lqr")

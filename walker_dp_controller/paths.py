@@ -33,5 +33,11 @@ def policy_root() -> Path:
 
 
 def default_policy_dir(model: str) -> Path:
-    """Shipped policy directory of one model (``planar``, ...)."""
-    return policy_root() / model.replace("-", "_")
+    """Shipped policy directory of one walker: its registry ``policy_dir`` (``torso_vertical``, ...).
+
+    Names outside the registry (the standing law's ``planar_stand``) map to
+    the folder of the same name, ``-`` written ``_``.
+    """
+    from walker_sim import walkers
+    folder = walkers.WALKERS[model].policy_dir if model in walkers.WALKERS else model.replace("-", "_")
+    return policy_root() / folder

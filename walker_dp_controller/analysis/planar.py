@@ -1,6 +1,12 @@
-"""The paper's figures for the planar walker (Figs. 3-6), drawn with matplotlib (Agg)."""
+"""The paper's figures for the planar walker (Figs. 3-6), drawn with matplotlib (Agg).
+
+:func:`plot` is ``walker_dp plot --model planar``: the closed loop over the
+velocity schedule, Figs. 3-6, its settle table and the walk/stop/stand figure
+of the standing law.
+"""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -9,7 +15,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .equilibrium import planar_return_map  # noqa: E402
+from ..cli_support import CliError, load_library  # noqa: E402
+from ..closed_loop import format_settle_table, run_schedule, settle_table  # noqa: E402
+from ..problems.planar import planar_return_map  # noqa: E402
 
 
 def _policy_curves(lib, n=601):
@@ -132,3 +140,32 @@ def fig_stop_stand(run, path, title="Walk, stop, stand 60 s, walk again (planar,
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def plot(args) -> int:
+    """``walker_dp plot --model planar``: Figs. 3-6 (and the stop/stand figure) as PNG in ``args.out``."""
+    from ..standing import load_standing_law, run_walk_stop_stand
+    lib = load_library(args.model, args.policies)
+    try:
+        run = run_schedule(lib, args.schedule, args.hold, initial_pitch_rate=args.initial_pitch_rate)
+    except KeyError as e:
+        raise CliError(f"{e.args[0]}; the schedule names policies by their design v") from None
+    rows = settle_table(run)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = planar_figures(lib, run, out)
+    try:
+        law = load_standing_law()
+    except Exception as e:  # noqa: BLE001 - the figure is optional, say why it is missing
+        print(f"no standing law ({e}); skipping the stop/stand figure", file=sys.stderr)
+    else:
+        ss = run_walk_stop_stand(lib.policies[-1], law, resume_policy=lib.by_v(2.5) if any(
+            p.v == 2.5 for p in lib.policies) else lib.policies[0], slow_policy=lib.policies[0],
+            walk_for=5.0, stand_for=60.0, walk_again=8.0, record_every=5)
+        written.append(fig_stop_stand(ss, out / "fig_stop_stand.png"))
+    table = format_settle_table(rows)
+    (out / "fig6_settle_table.md").write_text(table + "\n")
+    print(table)
+    for w in written:
+        print(f"wrote {w}")
+    return 0

@@ -1,0 +1,205 @@
+"""The DP problem interface: what every walker's problem module provides.
+
+A *problem* binds one walker model of :mod:`walker_sim.models` (the code the
+simulator runs) to the DP machinery of :mod:`walker_dp_controller.dp`.  It is
+a frozen dataclass deriving from :class:`Problem`:
+
+===================  ==========================================================
+member               meaning
+===================  ==========================================================
+``params``           the model's frozen params dataclass (SI units)
+``grid``             the grid spec: ``state_grid(params)``, ``to_dict()``
+``weights``          :class:`~walker_dp_controller.dp.costs.CostWeights`
+``model``            the walker name written into the policy files
+``state_names``      Poincare state at TOP, in table order
+``action_names``     actions, in table order
+``build_table()``    the :class:`~walker_dp_controller.dp.solver.TransitionTable`
+``equilibrium(pol)`` closed-loop fixed point of one policy (a dict, planar keys
+                     ``top_pitch_rate``, ``step_angle``, ``ankle_torque``,
+                     ``step_time``, ``forward_speed`` plus the walker's own)
+===================  ==========================================================
+
+and the hooks with defaults here: the cost of equations (3)-(5)
+(:meth:`Problem.cost_terms`, :meth:`Problem.cost`), the policy metadata, the
+solver workers, a refinement of the solved actions and the batched equilibria
+of a library.  The design pipeline (:mod:`walker_dp_controller.design`) uses
+nothing else.
+
+The problem *module* (``walker_dp_controller.problems.<walker>``, named by the
+registry :mod:`walker_sim.walkers`) adds, at module level, what the
+``walker_dp`` command line dispatches to:
+
+===========================  ==================================================
+name                         meaning
+===========================  ==================================================
+``problem(name, **kw)``      the Problem of a registered walker name
+``VELOCITIES``               the design velocities (m/s) of the shipped set
+``STATE_NAMES``              ``walker_dp stepmap --state`` names
+``ACTION_NAMES``             ``walker_dp stepmap --action`` names
+``stepmap_json(st, ac)``     one TOP-to-TOP step as the ``stepmap`` JSON object
+``equilibrium_row(pol)``     one ``walker_dp equilibria --json`` object
+``format_equilibria(rows,    the plain-text table of those rows
+model)``
+``CLOSED_LOOP``              optional: the hooks of the offline closed loop
+                             (:class:`walker_dp_controller.closed_loop.Loop`)
+``ANALYSIS``                 dotted path of the figures/claims module
+                             (``plot(args)``, optionally ``claims(args)``)
+``grid_from_args(args)``     optional: a grid spec from ``walker_dp solve``'s
+                             grid options
+``check_stepmap_input``      optional: raise ValueError on out-of-range input
+===========================  ==================================================
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..dp import costs
+
+# The paper's design velocities (m/s), Section III.
+PAPER_VELOCITIES = (0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
+
+#: The planar keys every equilibrium row starts with (after ``v``).
+PLANAR_KEYS = ("top_pitch_rate", "step_angle", "ankle_torque", "step_time", "forward_speed")
+
+
+def axis(lo, hi, step):
+    """lo, lo + step, ... up to hi (never beyond it)."""
+    n = int(np.floor((hi - lo) / step + 1e-9))
+    return np.round(lo + step * np.arange(n + 1), 10)
+
+
+def sym_axis(half, step):
+    """-half..half in steps of ``step`` (symmetric about 0, 0 included)."""
+    n = int(round(half / step))
+    return np.round(np.arange(-n, n + 1) * step, 10)
+
+
+def action_limits(name: str, p) -> tuple:
+    """(lo, hi) that the simulator accepts for action ``name`` under params ``p``.
+
+    The step angle stays strictly inside (0, max_step_angle); interpolated
+    lookups can overshoot a limit by one ulp, which the simulator refuses.
+    """
+    if name == "step_angle":
+        return 1e-9, p.max_step_angle - 1e-9
+    limit = {"ankle_torque": "max_ankle_torque", "torso_target": "max_torso_angle",
+             "step_roll": "max_step_roll"}[name]
+    return -getattr(p, limit), getattr(p, limit)
+
+
+def clip_actions(names, values, p) -> tuple:
+    """Actions (scalars or arrays, in ``names`` order) clipped to :func:`action_limits`."""
+    out = []
+    for n, x in zip(names, values):
+        lo, hi = action_limits(n, p)
+        out.append(min(max(float(x), lo), hi) if np.ndim(x) == 0 else np.clip(x, lo, hi))
+    return tuple(out)
+
+
+def planar_row(policy) -> dict:
+    """``v`` and the planar equilibrium keys of one policy (the start of every equilibria row)."""
+    e = policy.equilibrium
+    row = {"v": policy.v}
+    row.update({k: float(e[k]) for k in PLANAR_KEYS})
+    return row
+
+
+def step_json(result, names, reasons) -> dict:
+    """The ``walker_dp stepmap`` object of one step result.
+
+    ``names`` maps each ``next_state`` key to the result's field; the numbers
+    of a failed step are None.
+    """
+    fell = bool(result.fell)
+
+    def num(a):
+        return None if fell else float(a)
+    return {"next_state": {k: num(getattr(result, f)) for k, f in names.items()},
+            "step_time": num(result.step_time), "fell": fell, "reason": reasons[int(result.reason)]}
+
+
+class Problem:
+    """Base of the walkers' DP problems: the shared cost and design hooks.
+
+    Subclasses are frozen dataclasses with the fields ``params``, ``grid``,
+    ``weights`` (and ``model``, ``state_names``, ``action_names``) and
+    implement :meth:`build_table` and :meth:`equilibrium`.
+    """
+
+    #: Extra metadata entries written into every policy of this walker.
+    notes: dict = {}
+    #: Whether the torso weight enters the cost (and the metadata's weights).
+    uses_torso_weight = False
+
+    def build_table(self):
+        raise NotImplementedError
+
+    def equilibrium(self, policy) -> dict:
+        raise NotImplementedError
+
+    # -- the cost, equations (3)-(5) -----------------------------------------
+    def _terms(self, acts: dict, step_time) -> dict:
+        """Named, unweighted terms for actions ``acts`` (name -> array) and step times."""
+        t = step_time
+        with np.errstate(invalid="ignore", divide="ignore"):
+            phi = acts["step_angle"]
+            swing = costs.swing_term(phi, t)
+            if "step_roll" in acts:                     # eq. (4): the lateral swing too
+                swing = swing + costs.swing_term(acts["step_roll"], t)
+            terms = {"torque": np.broadcast_to(costs.torque_term(acts["ankle_torque"]), np.shape(t)),
+                     "swing": swing, "speed": costs.step_speed(phi, t, self.params.leg_length)}
+            if "torso_target" in acts:                  # eq. (5)
+                terms["torso"] = np.broadcast_to(np.square(acts["torso_target"]), np.shape(t))
+        return terms
+
+    def cost_terms(self, table) -> dict:
+        """Named, unweighted cost terms for every (state, action) of ``table``."""
+        acts = {n: table.actions[None, :, i] for i, n in enumerate(table.action_names)}
+        return self._terms(acts, table.step_time)
+
+    def cost_from_actions(self, acts: dict, step_time, v: float):
+        """The cost for arrays of actions (name -> array) and step times (nan where a step failed)."""
+        return self.cost(self._terms(acts, step_time), v)
+
+    def cost(self, terms: dict, v: float):
+        """Weighted sum of the terms for desired velocity ``v`` (m/s)."""
+        w = self.weights
+        c = (w.torque * terms["torque"] + w.swing * terms["swing"]
+             + w.velocity * np.square(terms["speed"] - v))
+        if "torso" in terms:
+            c = c + w.torso * terms["torso"]
+        return c
+
+    # -- the design pipeline's hooks ----------------------------------------
+    def weights_dict(self) -> dict:
+        """The weights that enter this walker's cost."""
+        if self.uses_torso_weight:
+            return self.weights.to_dict()
+        w = self.weights
+        return {"torque": w.torque, "swing": w.swing, "velocity": w.velocity}
+
+    def metadata(self, options) -> dict:
+        """What every policy file of this problem records (besides solver and equilibrium)."""
+        return {"params": self.params.to_dict(), "weights": self.weights_dict(),
+                "discount": options.discount, "grid": self.grid.to_dict(),
+                "fail_cost": options.fail_cost, **self.notes}
+
+    def prepare_table(self, table):
+        """The table this problem solves on, from one built (possibly for a sibling walker)."""
+        return table
+
+    def solve_workers(self) -> int:
+        """Processes for the per-velocity solves (forked, sharing the table)."""
+        return 1
+
+    def refine(self, table, velocities, solved, options) -> list:
+        """(values, actions (S, n_actions), extra solver info) per velocity; default: the table's."""
+        return [(V, table.actions[pi], {}) for V, pi in solved]
+
+    def policy_metadata(self, table, policy_index) -> dict:
+        """Extra metadata of one solved policy."""
+        return {}
+
+    def equilibria(self, policies, table, solved) -> list:
+        """The equilibrium of every policy (``solved``: the (values, index) of each)."""
+        return [self.equilibrium(p) for p in policies]

@@ -1,0 +1,579 @@
+"""DP problem, equilibria and closed loop of the walker with a torso (paper Section V).
+
+State at TOP: (pitch_rate, torso_angle); the torso rate at TOP is dropped,
+as in the paper (the PD servo has nearly settled by then; how nearly is
+measured by :func:`servo_tracking`).  Actions: step_angle, ankle_torque,
+torso_target.  Cost: equation (5),
+
+    c = 10 tau^2 + (phi / T^2)^2 + 10 (2 l sin(phi/2) / T - v)^2 + 100 psi_d^2.
+
+Two variants share one model and one transition table:
+
+* ``torso``: the torso target is an action on its grid;
+* ``torso-vertical``: the torso held vertical (target fixed at 0), the
+  comparison of the paper's Fig. 10.  Its table is the psi_d = 0 slice of
+  the torso table (no extra physics to integrate).
+
+The policies use the planar file format (:mod:`walker_dp_controller.policy`)
+with a 2-D state grid.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from walker_sim import walkers
+from walker_sim.models import torso
+from walker_sim.models.torso import TorsoParams
+from ..closed_loop import ClosedLoopRun, Loop, run_schedule
+from ..dp import costs
+from ..dp.grid import Grid
+from ..dp.solver import SolverOptions, TransitionTable
+from .base import PAPER_VELOCITIES, Problem, clip_actions, planar_row, step_json
+from .base import axis as _axis
+
+# Design velocities: the paper's 15, and higher ones that show the speed limit.
+EXTRA_VELOCITIES = (15.0, 20.0)
+TORSO_VELOCITIES = tuple(PAPER_VELOCITIES) + EXTRA_VELOCITIES
+VELOCITIES = TORSO_VELOCITIES
+
+STATE_NAMES = ("pitch_rate", "torso_angle")
+ACTION_NAMES = ("step_angle", "ankle_torque", "torso_target")
+VARIANTS = walkers.walkers_of_body("torso")          # ('torso', 'torso-vertical')
+ANALYSIS = "walker_dp_controller.analysis.torso"
+# The paper's Section V claims, for the report beside ours.
+PAPER_MAX_TOP_RATE = {"torso": 2.3, "torso-vertical": 2.0}
+
+
+@dataclass(frozen=True)
+class TorsoGridSpec:
+    """Resolution of the torso DP (defaults: the shipped policies).
+
+    State grid: ``n_pitch_rates`` over [0, 3] rad/s times torso angles
+    ``torso_lo..torso_hi`` in steps of ``torso_state_step``.  Actions: step
+    angles ``step_angle_min..step_angle_max`` (step ``step_angle_step``),
+    torques -1..1 N m (step ``torque_step``), torso targets
+    ``torso_lo..torso_hi`` (step ``torso_target_step``).
+    """
+
+    n_pitch_rates: int = 121
+    torso_lo: float = -0.2
+    torso_hi: float = 0.5
+    torso_state_step: float = 0.1
+    torso_target_step: float = 0.1
+    step_angle_min: float = 0.2
+    step_angle_max: float = 0.98
+    step_angle_step: float = 0.04
+    torque_step: float = 0.2
+    refine_levels: int = 3
+
+    def state_grid(self, p: TorsoParams) -> Grid:
+        return Grid([np.linspace(0.0, p.max_pitch_rate, self.n_pitch_rates),
+                     _axis(self.torso_lo, self.torso_hi, self.torso_state_step)])
+
+    def action_axes(self, p: TorsoParams, vertical: bool = False):
+        phi = _axis(self.step_angle_min, self.step_angle_max, self.step_angle_step)
+        tau = _axis(-p.max_ankle_torque, p.max_ankle_torque, self.torque_step)
+        psid = np.array([0.0]) if vertical else _axis(self.torso_lo, self.torso_hi, self.torso_target_step)
+        return phi, tau, psid
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def build_torso_table(params: TorsoParams, grid: TorsoGridSpec, vertical: bool = False,
+                      dtype=np.float32, chunk: int = 100_000, progress=None) -> TransitionTable:
+    """Transition table over the state grid x action set, by the vectorised step map.
+
+    One phase-1 integration per (state, torque, target) serves every step
+    angle.  Actions are ordered as the tensor product (step angle, torque,
+    target), C order, as :func:`walker_dp_controller.dp.solver.build_table`.
+    """
+    sg = grid.state_grid(params)
+    phi, tau, psid = grid.action_axes(params, vertical)
+    if not (phi[0] > 0 and phi[-1] < params.max_step_angle and np.all(np.abs(tau) <= params.max_ankle_torque)
+            and np.all(np.abs(psid) <= params.max_torso_angle)):
+        raise ValueError(f"action grid outside the model's ranges: step angles in (0, {params.max_step_angle}), "
+                         f"|torque| <= {params.max_ankle_torque}, |torso target| <= {params.max_torso_angle}")
+    states = sg.points()
+    S, F, NT, NP = states.shape[0], phi.size, tau.size, psid.size
+    # groups: (state, torque, target); C order s, t, d
+    gs = np.repeat(np.arange(S), NT * NP)
+    gt = np.tile(np.repeat(np.arange(NT), NP), S)
+    gd = np.tile(np.arange(NP), S * NT)
+    res = torso.step_groups(states[gs, 0], states[gs, 1], tau[gt], psid[gd], phi, params,
+                            dtype=dtype, chunk=chunk)
+
+    def to_sa(a):  # (S*NT*NP, F) -> (S, A) with A in C order (phi, tau, psid)
+        return a.reshape(S, NT, NP, F).transpose(0, 3, 1, 2).reshape(S, F * NT * NP)
+
+    mesh = np.meshgrid(phi, tau, psid, indexing="ij")
+    actions = np.stack([m.ravel() for m in mesh], axis=-1)
+    reason = to_sa(res.reason)
+    next_state = np.stack([to_sa(res.next_pitch_rate), to_sa(res.next_torso_angle)], axis=-1)
+    failed = reason != 0
+    # a TOP torso angle outside the tabulated range is clamped by the lookup;
+    # keep the TOP torso rate for the servo-tracking report
+    table = TransitionTable(sg, ACTION_NAMES, (phi, tau, psid), actions, next_state,
+                            to_sa(res.step_time), failed, reason)
+    table.torso_rate = to_sa(res.next_torso_rate)
+    return table
+
+
+def restrict_table(table: TransitionTable, torso_target: float = 0.0) -> TransitionTable:
+    """The sub-table whose actions hold the torso target at ``torso_target`` (the vertical set)."""
+    sel = np.nonzero(np.abs(table.actions[:, 2] - torso_target) < 1e-12)[0]
+    if sel.size == 0:
+        raise ValueError(f"torso target {torso_target} is not on the table's target axis")
+    phi, tau, _ = table.action_axes
+    sub = TransitionTable(table.state_grid, table.action_names, (phi, tau, np.array([torso_target])),
+                          table.actions[sel], table.next_state[:, sel], table.step_time[:, sel],
+                          table.failed[:, sel], table.reason[:, sel],
+                          index=table.index[:, sel], weight=table.weight[:, sel])
+    if hasattr(table, "torso_rate"):
+        sub.torso_rate = table.torso_rate[:, sel]
+    return sub
+
+
+@dataclass(frozen=True)
+class TorsoProblem(Problem):
+    """The walker with a torso and the cost of equation (5)."""
+
+    params: TorsoParams = TorsoParams()
+    grid: TorsoGridSpec = TorsoGridSpec()
+    weights: costs.CostWeights = costs.CostWeights()
+    vertical: bool = False
+    state_names: tuple = STATE_NAMES
+    action_names: tuple = ACTION_NAMES
+
+    notes = {"state_note": "torso rate at TOP dropped from the state (assumed 0)"}
+    uses_torso_weight = True
+
+    @property
+    def model(self) -> str:
+        return "torso-vertical" if self.vertical else "torso"
+
+    def build_table(self, dtype=np.float32) -> TransitionTable:
+        return build_torso_table(self.params, self.grid, self.vertical, dtype=dtype)
+
+    def prepare_table(self, table):
+        """The vertical set solves on the torso table's zero-target slice."""
+        if self.vertical and table.action_axes[2].size > 1:
+            return restrict_table(table, 0.0)
+        return table
+
+    def refine(self, table, velocities, solved, options) -> list:
+        if self.grid.refine_levels > 0:
+            refined = refine_policies(self, table, velocities, solved, options)
+        else:
+            refined = [(V, table.actions[pi], 0) for V, pi in solved]
+        return [(V, acts, {"refine_iterations": int(it)}) for V, acts, it in refined]
+
+    def equilibria(self, policies, table, solved) -> list:
+        """All policies' fixed points at once, started from the table-interpolated closed loops."""
+        return equilibria(policies, self.params, guesses=table_guesses(table, [pi for _, pi in solved]))
+
+    def equilibrium(self, policy) -> dict:
+        return equilibria([policy], self.params)[0]
+
+
+def problem(name: str = "torso", **kwargs) -> TorsoProblem:
+    """The torso problem of ``name``: ``torso`` or ``torso-vertical`` (torso target held at 0)."""
+    if name not in VARIANTS:
+        raise ValueError(f"unknown torso model {name!r}; choose one of {VARIANTS}")
+    return TorsoProblem(vertical=(name == "torso-vertical"), **kwargs)
+
+
+get_torso_problem = problem
+
+
+# --- closed-loop return map and equilibrium -----------------------------------
+
+def _lookup_many(policies, x, params: TorsoParams = TorsoParams()):
+    """Actions of policy i at state x[i] (x: (n, 2)) -> (phi, tau, psid) arrays, clipped to the limits."""
+    out = np.empty((len(policies), 3))
+    for i, (pol, xi) in enumerate(zip(policies, x)):
+        a = pol.lookup(xi[None, :])
+        out[i] = clip_action([float(a[n][0]) for n in ACTION_NAMES], params)
+    return out.T
+
+
+def return_map(policies, x, params: TorsoParams = TorsoParams(), torso_rate=None):
+    """One closed-loop step for each (policy, state): x (n, 2) -> (TorsoStepResult, actions)."""
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    phi, tau, psid = _lookup_many(policies, x, params)
+    nu = 0.0 if torso_rate is None else torso_rate
+    r = torso.step_map(x[:, 0], x[:, 1], phi, tau, psid, params, torso_rate=nu)
+    return r, (phi, tau, psid)
+
+
+def _table_map(table, policy_index):
+    """Grid-interpolated return map from a solved table (cheap starting guess)."""
+    rows = np.arange(table.n_states)
+    nxt = table.next_state[rows, policy_index]
+    bad = table.failed[rows, policy_index]
+    nxt = np.where(bad[:, None], table.state_grid.points(), nxt)
+
+    def f(x):
+        return np.array([table.state_grid.interpolate(nxt[:, d], x[None, :])[0] for d in range(2)])
+    return f
+
+
+def equilibria(policies, params: TorsoParams = TorsoParams(), guesses=None, n_newton: int = 12,
+               n_iterate: int = 6, tol: float = 1e-9) -> list:
+    """Fixed points of the 2-D return maps of several policies, solved together.
+
+    ``guesses`` (n, 2) start the search (default: 30 steps of each policy's
+    closed loop from standing on the table-interpolated map, when tables are
+    attached, else from (0.8, 0)).  A few true closed-loop steps move the
+    guess onto the attractor, then Newton's method with a finite-difference
+    Jacobian (all policies in one vectorised step-map call) converges to the
+    fixed point.  Returns one dict per policy with the planar keys plus
+    ``torso_angle`` (the torso target at the equilibrium), ``torso_top_angle``
+    and ``torso_top_rate`` (servo tracking at TOP), the Jacobian's spectral
+    radius ``spectral_radius``, ``stable``, and ``limit_cycle_amplitude`` (the
+    range of the TOP pitch rate on the cycle the walker settles on around an
+    unstable fixed point; 0 when stable, as in the planar equilibria).
+    """
+    n = len(policies)
+    x = np.tile([0.8, 0.0], (n, 1)) if guesses is None else np.array(guesses, dtype=float)
+    lo = np.array([0.0, -params.max_torso_angle])
+    hi = np.array([params.max_pitch_rate, params.max_torso_angle])
+    for _ in range(n_iterate):
+        r, _ = return_map(policies, x, params)
+        nxt = np.stack([r.next_pitch_rate, r.next_torso_angle], axis=1)
+        ok = ~r.fell
+        x = np.where(ok[:, None], nxt, x)
+    h = 1e-6
+    resid = np.full(n, np.inf)
+    J = np.tile(np.eye(2), (n, 1, 1))
+    for _ in range(n_newton):
+        pts = np.concatenate([x, x + [h, 0.0], x + [0.0, h]])
+        r, _ = return_map(list(policies) * 3, pts, params)
+        F = np.stack([r.next_pitch_rate, r.next_torso_angle], axis=1).reshape(3, n, 2)
+        g0 = F[0] - x
+        J = np.stack([(F[1] - F[0]) / h, (F[2] - F[0]) / h], axis=2)  # dF/dx (n, 2, 2)
+        resid = np.max(np.abs(g0), axis=1)
+        if np.all(resid < tol):
+            break
+        A = J - np.eye(2)
+        step = np.linalg.solve(np.where(np.isfinite(A), A, np.eye(2)),
+                               np.where(np.isfinite(g0), -g0, 0.0)[..., None])[..., 0]
+        step = np.clip(step, -0.2, 0.2)
+        x = np.clip(np.where(np.isfinite(step), x + step, x), lo, hi)
+    r, acts = return_map(policies, x, params)
+    # where the fixed point is unstable the walker settles on a cycle around it:
+    # its amplitude in TOP pitch rate (0 where stable), from 40 closed-loop steps
+    rhos = np.array([np.max(np.abs(np.linalg.eigvals(J[i]))) if np.all(np.isfinite(J[i])) else np.nan
+                     for i in range(n)])
+    amplitude = np.zeros(n)
+    unstable = np.nonzero(~(rhos < 1.0))[0]
+    if unstable.size:
+        sub = [policies[i] for i in unstable]
+        y = x[unstable] + [1e-3, 0.0]
+        trail = []
+        for _ in range(40):
+            ry, _ = return_map(sub, y, params)
+            y = np.where(ry.fell[:, None], y, np.stack([ry.next_pitch_rate, ry.next_torso_angle], axis=1))
+            trail.append(y[:, 0])
+        amplitude[unstable] = np.ptp(np.array(trail[-10:]), axis=0)
+    out = []
+    for i, pol in enumerate(policies):
+        phi, tau, psid = (float(a[i]) for a in acts)
+        T = float(r.step_time[i])
+        rho = float(rhos[i])
+        out.append({"top_pitch_rate": float(x[i, 0]), "top_torso_state": float(x[i, 1]),
+                    "step_angle": phi, "ankle_torque": tau, "torso_angle": psid, "step_time": T,
+                    "forward_speed": float(costs.step_speed(phi, T, params.leg_length)),
+                    "torso_top_angle": float(r.next_torso_angle[i]),
+                    "torso_top_rate": float(r.next_torso_rate[i]),
+                    "residual": float(resid[i]), "spectral_radius": rho,
+                    "stable": bool(rho < 1.0), "limit_cycle_amplitude": float(amplitude[i]),
+                    "converged": bool(resid[i] < 1e-6)})
+    return out
+
+
+def table_guesses(table, policy_indices, n_steps: int = 40):
+    """Starting points: iterate each policy's table-interpolated map from standing (0, 0)."""
+    guesses = []
+    for pi in policy_indices:
+        f = _table_map(table, pi)
+        x = np.array([0.0, 0.0])
+        trail = []
+        for _ in range(n_steps):
+            x = f(x)
+            trail.append(x)
+        guesses.append(np.mean(trail[-6:], axis=0))
+    return np.array(guesses)
+
+
+# --- local refinement of the action search -------------------------------------
+
+@dataclass
+class _Block:
+    """Transitions of one set of columns of the action search (shared or per state)."""
+
+    index: np.ndarray     # (S, c, K) stencil into the value table
+    weight: np.ndarray    # (S, c, K), zero where failed
+    failed: np.ndarray    # (S, c)
+    cost: np.ndarray      # (S, c), finite where not failed
+    actions: np.ndarray   # (S, c, 3) or (c, 3) when shared by every state
+
+    def q(self, values, options: SolverOptions):
+        ev = np.einsum("sak,sak->sa", values[self.index], self.weight)
+        return np.where(self.failed, options.fail_cost, self.cost + options.discount * ev)
+
+
+def _table_block(table: TransitionTable, cost) -> _Block:
+    return _Block(table.index, table.weight, table.failed,
+                  np.where(table.failed, 0.0, np.nan_to_num(cost, nan=0.0, posinf=0.0)), table.actions)
+
+
+def _block_from_steps(grid: Grid, states, r, actions, cost) -> _Block:
+    nxt = np.stack([r.next_pitch_rate, r.next_torso_angle], axis=-1)
+    failed = r.reason != 0
+    safe = np.where(failed[..., None], states[:, None, :], nxt)
+    index, weight = grid.weights(safe)
+    return _Block(index.astype(np.int32), np.where(failed[..., None], 0.0, weight), failed,
+                  np.where(failed, 0.0, np.nan_to_num(cost, nan=0.0, posinf=0.0)), actions)
+
+
+def block_policy_iteration(blocks, options: SolverOptions = SolverOptions(), policy=None):
+    """Howard policy iteration over the union of the blocks' columns (state-dependent actions).
+
+    Same Bellman equation and tie rule as :func:`walker_dp_controller.dp.solver.policy_iteration`;
+    columns are numbered block after block.  Returns (V, policy, iterations).
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+    S = blocks[0].failed.shape[0]
+    rows = np.arange(S)
+    offsets = np.cumsum([0] + [b.failed.shape[1] for b in blocks])
+
+    def pick(policy):
+        K = blocks[0].index.shape[2]
+        idx = np.empty((S, K), dtype=np.int64)
+        w = np.empty((S, K))
+        c = np.empty(S)
+        for b, lo, hi in zip(blocks, offsets[:-1], offsets[1:]):
+            m = (policy >= lo) & (policy < hi)
+            j = policy[m] - lo
+            idx[m], w[m] = b.index[rows[m], j], b.weight[rows[m], j]
+            c[m] = np.where(b.failed[rows[m], j], options.fail_cost, b.cost[rows[m], j])
+        return idx, w, c
+
+    def evaluate(policy):
+        idx, w, c = pick(policy)
+        P = sp.csr_matrix((w.ravel(), (np.repeat(rows, idx.shape[1]), idx.ravel())), shape=(S, S))
+        return spla.spsolve((sp.identity(S, format="csr") - options.discount * P).tocsc(), c)
+
+    if policy is None:
+        q = np.concatenate([np.where(b.failed, options.fail_cost, b.cost) for b in blocks], axis=1)
+        policy = np.argmin(q, axis=1)
+    values = evaluate(policy)
+    for k in range(1, options.max_iter + 1):
+        q = np.concatenate([b.q(values, options) for b in blocks], axis=1)
+        best = np.argmin(q, axis=1)
+        current = q[rows, policy]
+        improve = q[rows, best] < current - 1e-12 * np.maximum(1.0, np.abs(current))
+        if not np.any(improve):
+            break
+        policy = np.where(improve, best, policy)
+        values = evaluate(policy)
+    return values, policy, k
+
+
+def _column_actions(blocks, policy):
+    S = policy.size
+    out = np.empty((S, 3))
+    lo = 0
+    for b in blocks:
+        hi = lo + b.failed.shape[1]
+        m = (policy >= lo) & (policy < hi)
+        j = policy[m] - lo
+        out[m] = b.actions[j] if b.actions.ndim == 2 else b.actions[np.nonzero(m)[0], j]
+        lo = hi
+    return out
+
+
+def refine_policies(problem: "TorsoProblem", table: TransitionTable, velocities, solved,
+                    options: SolverOptions = SolverOptions(), dtype=np.float32, keep: int = 64):
+    """Local search around each state's optimum, ``problem.grid.refine_levels`` rounds.
+
+    ``solved`` is one (values, policy index) per velocity from the exhaustive
+    search on ``table``.  Each round evaluates, at every state, the 26
+    actions (8 with the torso held vertical) offset by 0 or plus or minus
+    half the previous step in each action from the current optimum (the
+    optimum itself is already a column), for all velocities in one
+    vectorised step-map call, and re-solves the DP over the
+    table's actions plus every candidate so far (exact policy iteration on
+    the enlarged, state-dependent action set).  Returns one (values, actions
+    (S, 3), iterations) per velocity.
+    """
+    g, p = problem.grid, problem.params
+    sg = table.state_grid
+    states = sg.points()
+    S = states.shape[0]
+    step = np.array([g.step_angle_step, g.torque_step, 0.0 if problem.vertical else g.torso_target_step])
+    lo = np.array([g.step_angle_min, -p.max_ankle_torque, 0.0 if problem.vertical else g.torso_lo])
+    hi = np.array([g.step_angle_max, p.max_ankle_torque, 0.0 if problem.vertical else g.torso_hi])
+    grids = [np.array([-1.0, 0.0, 1.0]) if s > 0 else np.array([0.0]) for s in step]
+    offs = np.stack([m.ravel() for m in np.meshgrid(*grids, indexing="ij")], axis=-1)
+    offs = offs[np.any(offs != 0, axis=1)]  # (c, 3): the centre is already a column
+    terms = problem.cost_terms(table)
+    base = [_table_block(table, problem.cost(terms, v)) for v in velocities]
+    values = [V for V, _ in solved]
+    # The rounds search over the table's best `keep` actions per state (by Q at
+    # the exhaustive solution) plus the candidates; a final check over every
+    # table action keeps the result exact (see below).
+    blocks, pols = [], []
+    for b, V, (_, pi) in zip(base, values, solved):
+        q = b.q(V, options)
+        k = min(keep, q.shape[1])
+        top = np.argpartition(q, k - 1, axis=1)[:, :k]
+        top[:, 0] = pi                       # the current optimum first
+        rows = np.arange(S)[:, None]
+        blocks.append([_Block(b.index[rows, top], b.weight[rows, top], b.failed[rows, top],
+                              b.cost[rows, top], table.actions[top])])
+        pols.append(np.zeros(S, dtype=np.int64))
+    current = [table.actions[pi] for _, pi in solved]
+    out_iters = [0] * len(velocities)
+    for level in range(1, g.refine_levels + 1):
+        delta = step / 2 ** level
+        cand = [np.clip(u[:, None, :] + offs[None] * delta, lo, hi) for u in current]  # (S, c, 3)
+        allc = np.stack(cand)                                              # (nv, S, c, 3)
+        w = np.broadcast_to(states[None, :, None, 0], allc.shape[:3])
+        ps = np.broadcast_to(states[None, :, None, 1], allc.shape[:3])
+        r = torso.step_map(w, ps, allc[..., 0], allc[..., 1], allc[..., 2], p, dtype=dtype)
+        for i, v in enumerate(velocities):
+            ri = type(r)(*(a[i] for a in r))
+            c = problem.cost_from_actions(dict(zip(ACTION_NAMES, np.moveaxis(cand[i], -1, 0))), ri.step_time, v)
+            blocks[i].append(_block_from_steps(sg, states, ri, cand[i], c))
+            values[i], pols[i], it = block_policy_iteration(blocks[i], options, pols[i])
+            out_iters[i] += it
+            current[i] = _column_actions(blocks[i], pols[i])
+    # exactness: if any table action outside the kept ones now improves on the
+    # solution, re-solve over every table action plus all the candidates
+    for i in range(len(velocities)):
+        q_full = base[i].q(values[i], options)
+        cur = np.concatenate([b.q(values[i], options) for b in blocks[i]], axis=1)[np.arange(S), pols[i]]
+        if np.any(q_full.min(axis=1) < cur - 1e-12 * np.maximum(1.0, np.abs(cur))):
+            full = [base[i]] + blocks[i][1:]
+            start = np.argmin(np.concatenate([b.q(values[i], options) for b in full], axis=1), axis=1)
+            values[i], pol, it = block_policy_iteration(full, options, start)
+            out_iters[i] += it
+            current[i] = _column_actions(full, pol)
+    return [(values[i], current[i], out_iters[i]) for i in range(len(velocities))]
+
+
+# --- servo tracking at TOP -----------------------------------------------------
+
+def servo_tracking(table: TransitionTable) -> dict:
+    """How well the servo reaches its target by TOP, over every successful transition.
+
+    Returns percentiles of |psi(TOP) - psi_d| (rad) and |psi'(TOP)| (rad/s).
+    """
+    ok = ~table.failed
+    err = np.abs(table.next_state[..., 1] - table.actions[None, :, 2])[ok]
+    rate = np.abs(table.torso_rate[ok]) if hasattr(table, "torso_rate") else np.array([np.nan])
+    q = [50, 90, 99, 100]
+    return {"angle_error_pct": dict(zip(map(str, q), np.percentile(err, q).tolist())),
+            "rate_pct": dict(zip(map(str, q), np.percentile(rate, q).tolist())),
+            "n": int(ok.sum())}
+
+
+# --- offline closed loop (Figs. 9 and 11) --------------------------------------
+
+# Fig. 9: the pattern of Fig. 6 with a longer window (the torso walker's steps
+# are longer); Fig. 11: large velocity changes.
+FIG9_SCHEDULE = (2.5, 1.0, 5.0, 0.75, 10.0, 2.5)
+FIG9_HOLD = 8.0
+FIG11_SCHEDULE = (0.5, 10.0, 0.5, 10.0, 0.5)
+FIG11_HOLD = 8.0
+
+
+@dataclass
+class TorsoClosedLoopRun(ClosedLoopRun):
+    """ClosedLoopRun plus the torso: per TOP and a 10 ms trace of the torso angle."""
+
+    torso_target: np.ndarray = None       # rad, action taken at this TOP
+    desired_torso: np.ndarray = None      # rad, torso target at the active policy's equilibrium
+    top_torso_angle: np.ndarray = None    # rad, torso angle at this TOP
+    top_torso_rate: np.ndarray = None     # rad/s, torso rate at this TOP (dropped by the DP)
+    trace_time: np.ndarray = None         # s
+    trace_torso: np.ndarray = None        # rad, actual torso angle
+    trace_target: np.ndarray = None       # rad, torso target in force
+
+
+def clip_action(action, params: TorsoParams = TorsoParams()) -> tuple:
+    """Actions (step_angle, ankle_torque, torso_target) looked up by interpolation, clipped to the limits.
+
+    Bilinear weights sum to 1 only to rounding, so a lookup between nodes that
+    all hold a limit (1 N m) can exceed it by one ulp, which the simulator
+    refuses.
+    """
+    return clip_actions(ACTION_NAMES, action, params)
+
+
+def _simulator(params, initial_pitch_rate, initial_torso_angle: float = 0.0):
+    from walker_sim.torso_simulator import TorsoSimulator
+    return TorsoSimulator(params, initial_pitch_rate, initial_torso_angle)
+
+
+#: At each TOP the active policy is looked up at (TOP pitch rate, TOP torso
+#: angle); the torso rate at TOP is ignored, as in the DP's state.
+CLOSED_LOOP = Loop(
+    simulator=_simulator, params=TorsoParams,
+    observe=lambda sim, x: (x, sim.psi, sim.nu),
+    act=lambda pol, obs, p: clip_action(pol.action(obs[0], obs[1]), p),
+    run_cls=TorsoClosedLoopRun,
+    extras=lambda pol, obs, a: (a[2], pol.equilibrium["torso_angle"], obs[1], obs[2]),
+    extra_names=("torso_target", "desired_torso", "top_torso_angle", "top_torso_rate"),
+    trace=lambda sim: (sim.time, sim.psi, sim.torso_target),
+    trace_names=("trace_time", "trace_torso", "trace_target"),
+    json_tops=lambda run: {"torso_target": run.torso_target.tolist(), "torso_angle": run.top_torso_angle.tolist()})
+
+
+def run_torso_schedule(library, schedule=FIG9_SCHEDULE, hold=FIG9_HOLD,
+                       params: TorsoParams = TorsoParams(), initial_pitch_rate: float = 0.0,
+                       initial_torso_angle: float = 0.0, trace_every: int = 10) -> TorsoClosedLoopRun:
+    """The 1 ms torso simulator driven by the policies ``schedule[k]`` from ``k * hold`` s."""
+    return run_schedule(library, schedule, hold, params, initial_pitch_rate, loop=CLOSED_LOOP,
+                        trace_every=trace_every, initial_torso_angle=initial_torso_angle)
+
+
+# --- walker_dp hooks -----------------------------------------------------------
+
+def stepmap_json(state: dict, action: dict, params=None) -> dict:
+    """One TOP-to-TOP step from ``state`` {pitch_rate, torso_angle} (torso at rest at TOP).
+
+    ``action`` is {step_angle, ankle_torque, torso_target}.  Returns
+    ``{"next_state": {"pitch_rate", "torso_angle", "torso_rate"}, "step_time",
+    "fell", "reason"}`` with None for the numbers of a failed step.
+    """
+    r = torso.step_map(state["pitch_rate"], state["torso_angle"], action["step_angle"],
+                       action["ankle_torque"], action["torso_target"], params or TorsoParams())
+    return step_json(r, {"pitch_rate": "next_pitch_rate", "torso_angle": "next_torso_angle",
+                         "torso_rate": "next_torso_rate"}, torso.REASONS)
+
+
+def equilibrium_row(policy) -> dict:
+    """The planar keys plus ``torso_angle`` (the desired torso angle at the equilibrium, rad)."""
+    return dict(planar_row(policy), torso_angle=float(policy.equilibrium["torso_angle"]))
+
+
+def format_equilibria(rows, model: str) -> str:
+    """Plain-text table of the equilibria rows, with the paper's top speed beside ours."""
+    lines = [f"{'v':>6} {'TOP rate':>9} {'step':>6} {'torque':>7} {'torso':>7} {'T':>6} {'speed':>6}"]
+    for r in rows:
+        lines.append(f"{r['v']:6.2f} {r['top_pitch_rate']:9.3f} {r['step_angle']:6.3f} "
+                     f"{r['ankle_torque']:7.3f} {r['torso_angle']:7.3f} {r['step_time']:6.3f} "
+                     f"{r['forward_speed']:6.3f}")
+    paper = PAPER_MAX_TOP_RATE.get(model)
+    in_paper = [r["top_pitch_rate"] for r in rows if r["v"] <= 10.0 + 1e-9]
+    if in_paper and paper is not None:
+        lines.append(f"max TOP rate over the paper's v <= 10 m/s: {max(in_paper):.3f} rad/s (paper: {paper}); "
+                     f"over all v: {max(r['top_pitch_rate'] for r in rows):.3f}")
+    return "\n".join(lines)
