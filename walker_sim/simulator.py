@@ -553,7 +553,7 @@ class Simulator:
                         self._finish_tick()
                         return events
                     continue
-                if y1[2] <= 0.0 or y1[0] < -1e-12:
+                if y1[2] < 0.0:           # reversed before touchdown
                     return self._fail(y1, h, _FELL_BACK, events)
             else:
                 if y1[0] >= 0.0:
