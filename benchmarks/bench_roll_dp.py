@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from walker_sim.models.roll import RollParams
-from walker_sim.roll_simulator import RollSimulator
+from walker_sim.simulator import RollSimulator
 from walker_dp_controller.analysis.roll import FIG7_PITCH_RATE, plane_fit
 from walker_dp_controller.design import design_library, save_library
 from walker_dp_controller.problems import roll as rp

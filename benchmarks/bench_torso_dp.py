@@ -21,7 +21,7 @@ import numpy as np
 
 from walker_sim.models import torso
 from walker_sim.models.torso import TorsoParams
-from walker_sim.torso_simulator import TorsoSimulator
+from walker_sim.simulator import TorsoSimulator
 from walker_dp_controller.design import design_libraries
 from walker_dp_controller.problems.torso import TORSO_VELOCITIES, TorsoGridSpec, TorsoProblem, build_torso_table
 

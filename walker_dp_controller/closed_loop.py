@@ -41,8 +41,7 @@ class ClosedLoopRun:
 class Loop:
     """One walker's hooks of the closed loop.
 
-    simulator(params, initial_pitch_rate, **initial) -> a 1 ms simulator;
-    params() -> the default model params;
+    body: the simulated body (:func:`walker_sim.simulator.simulator_for`);
     observe(sim, pitch_rate) -> what is read at a TOP, the lookup state first;
     act(policy, observed, params) -> the actions, in ``set_action`` order;
     extras(policy, observed, actions) -> the walker's own per-TOP columns,
@@ -52,8 +51,7 @@ class Loop:
     ``walker_dp simulate --json``.
     """
 
-    simulator: Callable
-    params: Callable
+    body: str
     observe: Callable
     act: Callable
     run_cls: type = ClosedLoopRun
@@ -98,9 +96,10 @@ def run_schedule(library, schedule=FIG6_SCHEDULE, hold=FIG6_HOLD, params=None,
     the walker's clipped table lookup (the linear laws use it); ``initial``
     holds the walker's other initial TOP coordinates (``initial_torso_angle``).
     """
+    from walker_sim.simulator import simulator_for
     loop = loop or loop_of(getattr(library, "model", "planar"))
-    params = params if params is not None else loop.params()
-    sim = loop.simulator(params, initial_pitch_rate, **initial)
+    sim = simulator_for(loop.body, params, initial_pitch_rate=initial_pitch_rate, **initial)
+    params = sim.params
     duration = len(schedule) * hold
     segments = [(k * hold, (k + 1) * hold, float(v)) for k, v in enumerate(schedule)]
     policies = [library.by_v(v) for v in schedule]

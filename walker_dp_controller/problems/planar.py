@@ -174,10 +174,4 @@ def format_equilibria(rows, model: str = "planar") -> str:
     return "\n".join(lines)
 
 
-def _simulator(params, initial_pitch_rate, **initial):
-    from walker_sim.simulator import Simulator
-    return Simulator(params, initial_pitch_rate, **initial)
-
-
-CLOSED_LOOP = Loop(simulator=_simulator, params=planar.PlanarParams,
-                   observe=lambda sim, x: (x,), act=lambda pol, obs, p: pol.action(*obs))
+CLOSED_LOOP = Loop("planar", observe=lambda sim, x: (x,), act=lambda pol, obs, p: pol.action(*obs))

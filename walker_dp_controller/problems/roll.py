@@ -199,7 +199,7 @@ def build_roll_table(params: RollParams = RollParams(), grid: RollGridSpec = Rol
 
 def build_roll_table_plain(params: RollParams = RollParams(), grid: RollGridSpec = COARSE_GRID) -> TransitionTable:
     """Reference table: every (state, action) pair integrated on its own by the scalar 1 ms simulator."""
-    from walker_sim.roll_simulator import RollSimulator
+    from walker_sim.simulator import RollSimulator
     sg = grid.state_grid(params)
     s_ax, r_ax, t_ax = _check_axes(params, grid)
     states = sg.points()
@@ -361,7 +361,7 @@ def run_roll(policy, pitch_rate: float = 0.0, roll_angle: float = 0.0, roll_rate
     At each TOP the policy is looked up at (pitch rate, roll, roll rate),
     clamped to its grid; the actions are held until the next TOP.
     """
-    from walker_sim.roll_simulator import RollSimulator
+    from walker_sim.simulator import RollSimulator
     sim = RollSimulator(params, pitch_rate, roll_angle, roll_rate)
     rows = []
 

@@ -517,15 +517,10 @@ def clip_action(action, params: TorsoParams = TorsoParams()) -> tuple:
     return clip_actions(ACTION_NAMES, action, params)
 
 
-def _simulator(params, initial_pitch_rate, initial_torso_angle: float = 0.0):
-    from walker_sim.torso_simulator import TorsoSimulator
-    return TorsoSimulator(params, initial_pitch_rate, initial_torso_angle)
-
-
 #: At each TOP the active policy is looked up at (TOP pitch rate, TOP torso
 #: angle); the torso rate at TOP is ignored, as in the DP's state.
 CLOSED_LOOP = Loop(
-    simulator=_simulator, params=TorsoParams,
+    "torso",
     observe=lambda sim, x: (x, sim.psi, sim.nu),
     act=lambda pol, obs, p: clip_action(pol.action(obs[0], obs[1]), p),
     run_cls=TorsoClosedLoopRun,
