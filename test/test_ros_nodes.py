@@ -82,13 +82,14 @@ def test_shutdown_flag_and_topic_qos():
 
 def test_wire_layouts_are_the_registry_fields():
     from walker_sim import walkers
+    from walker_sim.simulator import simulator_class
     assert wire.HIP_STATE_JOINTS == walkers.ros_fields("planar").hip_joints
     assert wire.ROLL_TOP_JOINTS == walkers.get("roll").ros.top_joints
     for body in walkers.bodies():
         f = walkers.ros_fields(body)
         assert f.hip_joints[:4] == wire.HIP_STATE_JOINTS and f.top_joints[:2] == wire.TOP_JOINTS
         assert set(f.command_extras) <= set(wire.STEP_COMMAND_JOINTS)
-        assert bool(f.top_extra) == (len(f.top_joints) == 3)
+        assert bool(simulator_class(body).hooks_class.top_name) == (len(f.top_joints) == 3)
     assert walkers.get("torso-vertical").ros == walkers.ros_fields("torso")
 
 

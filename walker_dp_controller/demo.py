@@ -419,19 +419,15 @@ def _step_time_predictor(sim_model: str, leg_length: float):
             r = step_map(st.pitch_rate, st.step_angle, st.ankle_torque, pp)
             return None if r.fell[()] else float(r.step_time)
         return planar_time
+    from walker_sim.simulator import simulator_class
+    Sim = simulator_class(sim_model)
     if sim_model == "torso":
-        from walker_sim.models.torso import TorsoParams as Params
-        from walker_sim.torso_simulator import TorsoSimulator as Sim
-
         def extra(st):   # (state beyond the pitch rate at the TOP, action beyond phi and tau)
             return (st.torso_angle, st.torso_rate or 0.0), st.torso_target
     else:
-        from walker_sim.models.roll import RollParams as Params
-        from walker_sim.roll_simulator import RollSimulator as Sim
-
         def extra(st):
             return (st.roll, st.roll_rate), st.step_roll
-    params = Params(leg_length=leg_length)
+    params = Sim.hooks_class.params_type(leg_length=leg_length)
 
     def sim_time(st):
         state, action = extra(st)

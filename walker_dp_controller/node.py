@@ -10,7 +10,10 @@ A thin adapter over :class:`walker_dp_controller.policy.PolicyLibrary`:
   (std_msgs/String JSON, latched).
 
 The library is loaded once at start (``policy_dir``; a bad file is a clear
-error and a non-zero exit).  See ``docs/ros_interface.md``.
+error and a non-zero exit).  The walk / stop / stand modes are the pure
+:class:`walker_dp_controller.modes.ModeMachine`; this node declares the
+parameters, converts the messages and owns the executor.  See
+``docs/ros_interface.md``.
 """
 from __future__ import annotations
 
@@ -29,15 +32,14 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from walker_sim import ros_msgs as wire
 from walker_sim import walkers
 from walker_sim.ros_common import qos_profile, run_node, subscribed_to_all
+from walker_sim.simulator import simulator_class
 
 from .control_laws import CONTROLLER_TYPES, SPEED_MODES, LawFactory
 from .modes import ModeMachine
 from .paths import default_policy_dir
 from .policy import PolicyFileError, PolicyLibrary
-from .ros_msgs import SIM_MODEL_OF, active_policy_json, choose_policy
+from .ros_msgs import active_policy_json, choose_policy
 
-#: policy sets the controller can run: model name -> the simulator model it drives
-MODELS = SIM_MODEL_OF
 PLANAR_ONLY = "stopping and standing, controller_type gain_scheduled/lqr and speed_mode blend"
 
 
@@ -100,7 +102,7 @@ class DpControllerNode(Node):
         self.library = library
         self._state_names = tuple(library.policies[0].state_names)
         # the planar walker's extras: stopping and standing, the linear laws, the speed blend
-        planar = walkers.get(self.model).ros.can_stand
+        planar = simulator_class(walkers.body_of(self.model)).hooks_class.can_stand
         kind = self.get_parameter("controller_type").value
         mode = self.get_parameter("speed_mode").value
         if not planar and (kind, mode) != ("dp", "nearest"):

@@ -8,8 +8,9 @@ parameter services).  Everything that touches the simulator or publishes
 holds one lock, so the callbacks and the loop never interleave.  The
 decisions (the pacing deadlines, which command answers a TOP, the start gate,
 the status texts, the markers) are the pure classes of
-:mod:`walker_sim.sim_schedule`; the body's fields come from its registry line
-(:class:`walker_sim.walkers.RosFields`).
+:mod:`walker_sim.sim_schedule`; the body's entry names come from its registry
+line (:class:`walker_sim.walkers.RosFields`), what it can do (terrain,
+standing) from its simulator hooks.
 
 Timing (``real_time_factor``):
 
@@ -49,19 +50,11 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from . import perturbations as pert
 from . import ros_msgs, walkers
-from .models.planar import PlanarParams
-from .models.roll import RollParams
-from .models.torso import TorsoParams
-from .roll_simulator import RollSimulator
 from .ros_common import qos_profile, run_node, subscribed_to_all
 from .sim_schedule import LEVEL, STALE, Pacer, StartGate, TopAnswers, markers_for, status_message
-from .simulator import TICK_NS, Simulator
+from .simulator import TICK_NS, Simulator, simulator_class, simulator_for
 from .standing_table import TorqueTable
-from .torso_simulator import TorsoSimulator
 
-#: body -> (parameters, simulator class)
-SIMULATORS = {"planar": (PlanarParams, Simulator), "torso": (TorsoParams, TorsoSimulator),
-              "roll": (RollParams, RollSimulator)}
 _LEVEL = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}
 
 # The loop thread and the executor share the GIL: a short switch interval lets a
@@ -96,12 +89,13 @@ class SimNode(Node):
         if self.model not in walkers.bodies():
             raise ConfigError(f"model {self.model!r} is not supported; "
                               f"available: {', '.join(walkers.bodies())}")
-        self.fields = walkers.ros_fields(self.model)
-        params_cls, sim_cls = SIMULATORS[self.model]
+        self.fields = walkers.ros_fields(self.model)       # the body's ROS entries
+        sim_cls = simulator_class(self.model)
+        self.hooks = sim_cls.hooks_class                  # what the body can do
         if simulator is not None and not isinstance(simulator, sim_cls):
             raise ConfigError(f"model {self.model!r} needs a {sim_cls.__name__}, "
                               f"got a {type(simulator).__name__}")
-        p = simulator.params if simulator is not None else params_cls()
+        p = simulator.params if simulator is not None else self.hooks.params_type()
         self._declare(p)
         g = self.get_parameter
         self.perturbations = self._read_perturbations()
@@ -123,8 +117,8 @@ class SimNode(Node):
             self.sim = simulator
         else:
             terrain = self.perturbations.terrain
-            kw = {"terrain": None if terrain.is_flat else terrain} if self.fields.terrain else {}
-            self.sim = sim_cls(p, self._initial_rate, *self._initial.values(), **kw)
+            self.sim = simulator_for(self.model, p, initial_pitch_rate=self._initial_rate,
+                                     terrain=None if terrain.is_flat else terrain, **self._initial)
         self._push_phase = g("push_phase").value
         self._now = wall_clock
 
@@ -142,7 +136,7 @@ class SimNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_subscription(Vector3Stamped, "push", self._on_push, qos_profile("push"))
         self._pushes = 0                 # pushes applied
-        if self.fields.can_stand:
+        if self.hooks.can_stand:
             # the 1 ms standing law, handed over by the controller (latched)
             # raw: the EventsExecutor's conversion of this nested message type to Python
             # failed now and then ("Unable to convert call argument"); bytes always arrive
@@ -241,7 +235,7 @@ class SimNode(Node):
                    "leg_length_scale": 1.0, "torque_limit_scale": 1.0}
         if not self.fields.initial and (g("initial_roll").value or g("initial_roll_rate").value):
             raise ConfigError("initial_roll and initial_roll_rate are for model roll only")
-        if not self.fields.terrain and values["terrain_amplitude"] != nominal["terrain_amplitude"]:
+        if not self.hooks.terrain and values["terrain_amplitude"] != nominal["terrain_amplitude"]:
             raise ConfigError(f"terrain_amplitude is implemented for the planar walker only: the "
                               f"{self.model} model's touchdown guard assumes flat ground")
         try:
@@ -344,7 +338,7 @@ class SimNode(Node):
     def _offer(self, cmd: ros_msgs.StepCommand) -> None:
         """Apply a well-formed command if it answers the latest TOP (lock held)."""
         sim = self.sim
-        why = self._answers.vet(cmd, sim.step, self._base_ns, sim.fallen, self.fields.can_stand,
+        why = self._answers.vet(cmd, sim.step, self._base_ns, sim.fallen, self.hooks.can_stand,
                                 self._stand_law is not None)
         if why == STALE:      # harmless, so not a warning
             self.get_logger().debug(f"stale step_command for {cmd.stamp_ns * 1e-9:.6f} s ignored")
@@ -451,9 +445,9 @@ class SimNode(Node):
         rate = self.sim.last_top_rate
         if self.perturbations.noise.sigma > 0.0:
             rate = self.perturbations.observe(self.sim.step, rate, self.sim.params.max_pitch_rate)
-        f = self.fields
-        names, pos, vel = ros_msgs.top_values(self.sim.step, rate, getattr(self.sim, f.top_extra)
-                                              if f.top_extra else None, f.top_joints)
+        top = self.hooks.top_name           # (angle, rate) at TOP of the body's third entry
+        names, pos, vel = ros_msgs.top_values(self.sim.step, rate, getattr(self.sim, top)
+                                              if top else None, self.fields.top_joints)
         m = self._top_msg
         m.header.stamp = _stamp(t)
         m.name, m.position, m.velocity = list(names), pos, vel

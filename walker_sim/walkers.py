@@ -28,28 +28,26 @@ from types import ModuleType
 
 @dataclass(frozen=True)
 class RosFields:
-    """What the ROS nodes carry for one simulated body (``docs/ros_interface.md``).
+    """The ROS names of one simulated body's entries (``docs/ros_interface.md``).
 
-    The defaults are the planar walker's.
+    The defaults are the planar walker's.  What the body can do (standing,
+    terrain, the attribute of its TOP state) is its simulator hooks' to say.
     """
 
     hip_joints: tuple = ("stance_pitch", "hip_pitch", "hip_x", "hip_z")   # hip_state entries
     top_joints: tuple = ("stance_pitch", "step_index")                      # top entries
-    top_extra: str = ""            # simulator attribute: (angle, rate) at TOP of top_joints[2]
     command_extras: tuple = ()     # step_command entries taken beyond hip_pitch and the torque
     status_extras: tuple = ()      # (status key, simulator attribute) pairs, printed %.6f
     initial: tuple = ()            # walker_sim parameters of the TOP 0 state beyond the pitch rate
-    terrain: bool = False          # takes the random terrain (terrain_amplitude)
-    can_stand: bool = False        # stops and stands on the 1 ms standing law (stand_law)
 
 
-_ROS_PLANAR = RosFields(terrain=True, can_stand=True)
+_ROS_PLANAR = RosFields()
 _ROS_TORSO = RosFields(hip_joints=RosFields.hip_joints + ("torso_pitch",),
-                       top_joints=RosFields.top_joints + ("torso_pitch",), top_extra="last_top_torso",
+                       top_joints=RosFields.top_joints + ("torso_pitch",),
                        command_extras=("torso_pitch",),
                        status_extras=(("torso_target", "torso_target"), ("torso_pitch", "psi")))
 _ROS_ROLL = RosFields(hip_joints=RosFields.hip_joints + ("stance_roll", "hip_roll", "hip_y"),
-                      top_joints=RosFields.top_joints + ("stance_roll",), top_extra="last_top_roll",
+                      top_joints=RosFields.top_joints + ("stance_roll",),
                       command_extras=("hip_roll",),
                       status_extras=(("step_roll", "step_roll"), ("stance_roll", "phi"),
                                      ("stance_roll_rate", "rho")),
