@@ -6,6 +6,7 @@ the cross-process recorder tests are in test_record_replay.py.
 """
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -22,12 +23,12 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import QosDurability
 from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 import bag_msgs as bm
 from walker_sim.bag import (BagExistsError, BagNotFoundError, BagReader, BagUnreadableError,
                             BagWriter, MessageDefinitionNotFoundError, UnknownTopicError,
                             message_definition, qos_profile, read_bag, recover_bag)
-from walker_sim.bag import mcap_records as rec
 from walker_sim.bagplot import plot_bag
 
 HERE = Path(__file__).resolve().parent
@@ -37,6 +38,11 @@ SEP = "=" * 80 + "\n"
 REQUIRED_KEYS = ["version", "storage_identifier", "duration", "starting_time", "message_count",
                  "topics_with_message_count", "compression_format", "compression_mode",
                  "relative_file_paths", "files", "custom_data", "ros_distro"]
+
+
+def message_record_size(data: bytes) -> int:
+    """Bytes of the MCAP message record of ``data``: opcode, length, channel, sequence, 2 times."""
+    return 1 + 8 + 2 + 4 + 8 + 8 + len(data)
 
 
 def msg_text(type_name: str) -> str:
@@ -132,11 +138,27 @@ def test_schema_parser_handles_msg_syntax(tmp_path, monkeypatch):
                 + "\n" + SEP + "MSG: walker_test_msgs/Bar\n" + "uint8 a\n  Baz baz\n"
                 + "\n" + SEP + "MSG: walker_test_msgs/Baz\n" + "string s\n")
     assert d.text == expected
-    assert d.type_hash == ""   # no .json installed
+    # no .json installed: rosbags hashes the parsed files
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    for name, text in (("Foo", foo), ("Bar", "uint8 a\n  Baz baz\n"), ("Baz", "string s\n")):
+        ts.register(get_types_from_msg(text, f"walker_test_msgs/msg/{name}"))
+    assert d.type_hash == ts.hash_rihs01("walker_test_msgs/msg/Foo")
     with pytest.raises(MessageDefinitionNotFoundError, match="AMENT_PREFIX_PATH"):
         message_definition("walker_test_msgs/msg/Missing")
     with pytest.raises(ValueError, match="pkg/msg/Type"):
         message_definition("not a type")
+
+
+def test_where_rosbags_differs_from_rosbag2_the_installed_files_win():
+    """rosbags hashes a ``char`` field as IDL char (rosidl: uint8), and its generated text
+    drops comments and sorts dependencies by field: the installed .json and .msg are used."""
+    char = "std_msgs/msg/Char"
+    installed = json.loads((SHARE / "std_msgs" / "msg" / "Char.json").read_text())
+    assert bm.TS.hash_rihs01(char) != installed["type_hashes"][0]["hash_string"]
+    assert message_definition(char).type_hash == installed["type_hashes"][0]["hash_string"]
+    generated, _ = bm.TS.generate_msgdef(bm.MARKER_ARRAY, ros_version=2)
+    assert generated != message_definition(bm.MARKER_ARRAY).text
+    assert "#" not in generated and "#" in message_definition(bm.MARKER_ARRAY).text
 
 
 # -- writing, read back by two independent readers ----------------------------
@@ -216,9 +238,11 @@ def test_mcap_reader_validates_crcs_indexes_and_layout(sample):
         summary = reader.get_summary()
         assert summary.statistics.message_count == sum(len(v) for v in written.values())
         assert summary.statistics.chunk_count == len(summary.chunk_indexes) > 5
-        for ci in summary.chunk_indexes:
+        for k, ci in enumerate(summary.chunk_indexes):
             assert ci.compression == "zstd" and ci.message_index_length > 0
-            assert ci.uncompressed_size <= 4096
+            # the first chunk holds the Schema and Channel records too (added while it was open)
+            assert ci.uncompressed_size <= 4096 + (sum(len(s.data) + 200 for s in summary.schemas.values())
+                                                   if k == 0 else 0)
         for s in summary.schemas.values():
             assert s.encoding == "ros2msg" and s.data.decode() == message_definition(s.name).text
         for ch in summary.channels.values():
@@ -334,7 +358,7 @@ def test_sigkill_loses_only_the_open_chunk_and_recovery_rebuilds(tmp_path):
     bag = tmp_path / "killed"
     chunk = 4096
     on_disk = _kill_writer(bag, chunk, 1000)     # 1000 written, the open chunk not
-    record = rec.MESSAGE_HEADER.size + len(bm.joint_state_cdr(0))
+    record = message_record_size(bm.joint_state_cdr(0))
     assert 0 < 1000 - on_disk < chunk // record + 1  # the documented bound: one chunk
     assert not (bag / "metadata.yaml").exists()
 
@@ -361,19 +385,28 @@ def test_sigkill_loses_only_the_open_chunk_and_recovery_rebuilds(tmp_path):
 
 
 def test_sigkill_mid_write_keeps_a_readable_prefix(tmp_path):
+    """Killed mid-chunk while writing flat out, recovered, read back by rosbags and mcap."""
     bag = tmp_path / "midwrite"
     chunk = 4096
     reported = _kill_writer(bag, chunk, 0, until=3000)   # killed while writing flat out
     msgs, report = read_bag(bag)
-    record = rec.MESSAGE_HEADER.size + len(bm.joint_state_cdr(0))
+    record = message_record_size(bm.joint_state_cdr(0))
     # every message it had reported, except at most the open chunk and one chunk being written
     assert len(msgs) >= reported - 2 * (chunk // record + 1)
     _check_prefix(msgs, len(msgs))
     assert not report.complete
     result = recover_bag(bag)
     assert result.messages == len(msgs)
+    # the recovered bag, read back by both independent readers: the same prefix, byte for byte
     with Reader(bag) as r:
         assert r.message_count == len(msgs)
+        assert [(bytes(raw), t) for _c, t, raw in r.messages()] == \
+            [(m.data, m.log_time_ns) for m in msgs]
+    with open(bag / "midwrite_0.mcap", "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()], validate_crcs=True)
+        assert reader.get_summary().statistics.message_count == len(msgs)
+        assert [(m.data, m.log_time, m.publish_time) for _s, _c, m in reader.iter_messages()] == \
+            [(m.data, m.log_time_ns, m.publish_time_ns) for m in msgs]
 
 
 # -- truncated and bit-flipped bags ------------------------------------------
@@ -422,7 +455,7 @@ def test_bit_flip_in_a_chunk_loses_that_chunk_only(sample, tmp_path):
     chunks = _chunk_offsets(path)
     start, length, index_offsets = chunks[3]
     data = bytearray(path.read_bytes())
-    data[start + length - 20] ^= 0x10            # inside the compressed data
+    data[start + length // 2] ^= 0x10            # inside the compressed data
     path.write_bytes(bytes(data))
     with open(path, "rb") as f:                 # what that chunk held, from its message indexes
         lost = 0
@@ -559,3 +592,15 @@ def test_plot_bag_of_a_truncated_bag_uses_what_is_readable(tmp_path):
     junk.write_bytes(b"\x89MCAP0\r\n" + os.urandom(300))
     with pytest.raises(BagUnreadableError):
         plot_bag(junk, tmp_path / "junk.png")
+
+
+def test_shipped_sample_bag_reads_complete():
+    """bags/sample_planar (schemas and channels at top level, as the earlier writer put them)."""
+    bag = HERE.parent / "bags" / "sample_planar"
+    msgs, report = read_bag(bag)
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert report.ok and len(msgs) == info["message_count"] > 60_000
+    assert report.per_topic == {t["topic_metadata"]["name"]: t["message_count"]
+                                for t in info["topics_with_message_count"]}
+    assert BagReader(bag).topics()["/hip_state"].definition.text == \
+        message_definition(bm.JOINT_STATE).text

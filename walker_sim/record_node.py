@@ -7,11 +7,12 @@ as they came off the wire.  ``log_time`` is the receive time and
 Receiving is the bottleneck in rclpy, so the node does not use an executor:
 one wait set holds every subscription, and each time it wakes the recorder
 takes *all* waiting messages of every ready subscription (``take_message``
-in a loop) and hands them to :class:`walker_sim.bag.BagWriter`.  (The
+in a loop) and hands each subscription's batch to
+:class:`walker_sim.bag.BagWriter` in one ``write_many`` call.  (The
 ``EventsExecutor`` is faster than the SingleThreadedExecutor, but on Jazzy it
 cannot deliver the message info that holds the two timestamps.)
 
-SIGINT and SIGTERM stop the loop; the recorder then takes what is still
+SIGINT and SIGTERM (``ros_common.init``: they only set a flag) stop the loop; the recorder then takes what is still
 queued, finalizes the bag (summary + ``metadata.yaml``) and prints a count per
 topic.  After SIGKILL, ``walker_record --recover BAG`` rebuilds the bag.
 
@@ -26,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import signal
 import sys
 import time
 from datetime import datetime
@@ -36,12 +36,12 @@ import rclpy
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from walker_sim.bag import (DEFAULT_CHUNK_SIZE, BagError, BagUnreadableError, BagWriter,
                             normalize_type_name, recover_bag)
 from walker_sim.bag.metadata import INFINITE
+from walker_sim import ros_common
 from walker_sim.ros_msgs import TOPIC_QOS
 
 # relative names, so that ``--ros-args -r __ns:=/w1`` records /w1/...
@@ -207,21 +207,21 @@ class Recorder(Node):
     def drain(self, e: _Entry, limit: int = 100_000) -> int:
         """Take every queued message of one subscription into the bag."""
         take = e.sub.handle.take_message
-        write = self.writer.write
         msg_type = e.msg_type
-        n = 0
+        rows = []
+        append = rows.append
         with e.sub.handle:
-            while n < limit:
+            while len(rows) < limit:
                 got = take(msg_type, True)
                 if got is None:
                     break
                 data, info = got
-                cid = e.cid if e.cid is not None else self._open_channel(e)
-                write(cid, data, info["received_timestamp"], info["source_timestamp"],
-                      info["publication_sequence_number"])
-                n += 1
-        e.count += n
-        return n
+                append((data, info["received_timestamp"], info["source_timestamp"],
+                        info["publication_sequence_number"]))
+        if rows:
+            self.writer.write_many(e.cid if e.cid is not None else self._open_channel(e), rows)
+            e.count += len(rows)
+        return len(rows)
 
     def spin_once(self, timeout_ns: int = WAIT_TIMEOUT_NS) -> int:
         """Wait for messages (at most ``timeout_ns``) and record all that are queued."""
@@ -333,14 +333,7 @@ def main(args=None) -> int:
     except ValueError as exc:
         parser.error(str(exc))
 
-    stop = {"now": False}
-
-    def on_signal(signum, _frame):
-        stop["now"] = True
-
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = ros_common.init(argv)   # SIGINT/SIGTERM set the flag
     node = writer = None
     try:
         # subscribe first (nothing is taken before spinning), then name the bag after the namespace
@@ -355,7 +348,7 @@ def main(args=None) -> int:
               + (f" (waiting for {', '.join(node.pending)})" if node.pending else "")
               + f" to {bag_dir}", flush=True)
         deadline = time.monotonic() + opts.duration if opts.duration else None
-        while not stop["now"] and rclpy.ok():
+        while not stop.is_set() and rclpy.ok():
             node.spin_once()
             if deadline is not None and time.monotonic() >= deadline:
                 break

@@ -19,7 +19,7 @@ class BagUnreadableError(BagError):
 
 
 class MessageDefinitionNotFoundError(BagError, LookupError):
-    """No ``share/<pkg>/msg/<Type>.msg`` (or ``.idl``) was found for a type."""
+    """No ``share/<pkg>/msg/<Type>.msg`` was found for a type."""
 
 
 class UnknownTopicError(BagError, KeyError):
@@ -27,7 +27,3 @@ class UnknownTopicError(BagError, KeyError):
 
     def __str__(self) -> str:  # KeyError would print the repr of the args
         return str(self.args[0]) if self.args else ""
-
-
-class RecordError(BagError, ValueError):
-    """A single MCAP record is truncated or malformed (used internally by the reader)."""

@@ -1,18 +1,11 @@
-"""rosbag2 ``metadata.yaml`` (version 9) and QoS profiles in its YAML form.
+"""rosbag2 ``metadata.yaml`` (version 9) and QoS profiles in its YAML form (no rclpy).
 
-A QoS profile is a plain dict with the keys rosbag2 writes in version 9::
-
-    history: keep_last | keep_all | system_default | unknown
-    depth: int
-    reliability: reliable | best_effort | system_default | best_available | unknown
-    durability: volatile | transient_local | system_default | best_available | unknown
-    deadline / lifespan / liveliness_lease_duration: {sec: int, nsec: int}
-    liveliness: automatic | manual_by_topic | system_default | best_available | unknown
-    avoid_ros_namespace_conventions: bool
-
-Durations that are infinite are ``{sec: 9223372036, nsec: 854775807}``
-(``RMW_DURATION_INFINITE``).  Nothing here imports rclpy; the recorder turns
-rclpy QoS profiles into these dicts.
+A QoS profile is a dict with the keys rosbag2 writes in version 9: ``history``
+(keep_last, keep_all, ...), ``depth``, ``reliability`` (reliable,
+best_effort, ...), ``durability`` (volatile, transient_local, ...),
+``deadline``, ``lifespan`` and ``liveliness_lease_duration`` as ``{sec, nsec}``
+(infinite: ``RMW_DURATION_INFINITE``), ``liveliness`` and
+``avoid_ros_namespace_conventions``.
 """
 from __future__ import annotations
 

@@ -1,16 +1,19 @@
 """Message definitions as rosbag2 stores them: ``ros2msg`` schema text and RIHS01 hash.
 
 rosbag2 (``LocalMessageDefinitionSource``) writes, for a type such as
-``sensor_msgs/msg/JointState``:
+``sensor_msgs/msg/JointState``, the installed ``JointState.msg`` verbatim, then
+for each dependency, depth first, in sorted order and each only once, a line
+of 80 ``=``, a line ``MSG: pkg/Type`` and that type's file.
 
-* the text of ``share/sensor_msgs/msg/JointState.msg``;
-* then, for each dependency depth first, in sorted order and each only once, a
-  line of 80 ``=``, a line ``MSG: pkg/Type`` and that type's text.
-
-Dependencies are the field types at the start of a line that are not
-primitives; a type without a package (``Header header`` inside std_msgs) is
-in the package of the file that names it.  The RIHS01 type hash is read from
-the ``<Type>.json`` that rosidl installs next to the ``.msg``.
+``rosbags`` parses the files (``get_types_from_msg``: which fields name other
+types, package-less names resolved).  The RIHS01 hash is the one rosidl
+installed next to the ``.msg`` (``<Type>.json``, what rosbag2 records from the
+type support); only a type without one is hashed by rosbags
+(``Typestore.hash_rihs01``), which gets ``char`` fields wrong (it hashes them
+as IDL ``char``, rosidl as ``uint8``: ``std_msgs/msg/Char``).  rosbags'
+``generate_msgdef`` is not used for the text: it drops comments and default
+values, omits the blank line before each delimiter and orders dependencies by
+field, where rosbag2 copies the files and sorts.  ``test_bag`` shows both cases.
 
 Files are found with ``ament_index_python`` (so ``AMENT_PREFIX_PATH`` must be
 set), falling back to ``<sys.prefix>/share``.  No rclpy is needed.
@@ -25,15 +28,12 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.base import Nodetype
+
 from .errors import MessageDefinitionNotFoundError
 
 DELIMITER = "=" * 80 + "\n"
-
-# The same patterns rosbag2 uses (local_message_definition_source.cpp).
-_MSG_FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
-_IDL_INCLUDE = re.compile(r"(?:^|\n)#include\s+(?:\"|<)([a-zA-Z0-9_/]+)\.idl(?:\"|>)")
-_PRIMITIVES = frozenset({"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16",
-                         "uint16", "int32", "uint32", "int64", "uint64", "string"})
 _NAME = r"[a-zA-Z][a-zA-Z0-9_]*"
 _TYPE_NAME = re.compile(rf"^({_NAME})/(?:({_NAME})/)?({_NAME})$")
 
@@ -43,103 +43,71 @@ class MessageDefinition:
     """What a bag needs to know about one message type."""
 
     type_name: str   # 'pkg/msg/Type'
-    encoding: str    # 'ros2msg' (or 'ros2idl' when only an .idl exists)
+    encoding: str    # 'ros2msg'
     text: str        # the full schema text, dependencies included
-    type_hash: str   # 'RIHS01_<64 hex>' ('' when the .json is missing)
-
-
-def split_type_name(type_name: str) -> tuple:
-    """('pkg', 'msg', 'Type') from 'pkg/msg/Type' or 'pkg/Type'; ValueError otherwise."""
-    m = _TYPE_NAME.match(type_name.strip())
-    if not m:
-        raise ValueError(f"message type {type_name!r} is not of the form 'pkg/msg/Type'")
-    return m.group(1), m.group(2) or "msg", m.group(3)
+    type_hash: str   # 'RIHS01_<64 hex>'
 
 
 def normalize_type_name(type_name: str) -> str:
-    """'pkg/msg/Type' for 'pkg/Type' or 'pkg/msg/Type'."""
-    return "/".join(split_type_name(type_name))
+    """'pkg/msg/Type' for 'pkg/Type' or 'pkg/msg/Type'; ValueError otherwise."""
+    m = _TYPE_NAME.match(type_name.strip())
+    if not m:
+        raise ValueError(f"message type {type_name!r} is not of the form 'pkg/msg/Type'")
+    return f"{m.group(1)}/{m.group(2) or 'msg'}/{m.group(3)}"
 
 
-def share_directories(package: str) -> list:
-    """Candidate ``share/<package>`` directories: the ament index first, then sys.prefix."""
-    out = []
+def interface_file(type_name: str) -> Path:
+    """``share/<pkg>/msg/<Type>.msg``: the ament index first, then sys.prefix."""
+    pkg, ns, name = normalize_type_name(type_name).split("/")
+    shares = []
     try:
         from ament_index_python.packages import get_package_share_directory
-        out.append(Path(get_package_share_directory(package)))
+        shares.append(Path(get_package_share_directory(pkg)))
     except Exception:  # PackageNotFoundError, or AMENT_PREFIX_PATH unset
         pass
-    for prefix in (sys.prefix, os.environ.get("VIRTUAL_ENV")):
-        if prefix:
-            p = Path(prefix) / "share" / package
-            if p not in out:
-                out.append(p)
-    return out
-
-
-def interface_file(type_name: str, extension: str) -> Path:
-    """Path of ``share/<pkg>/<ns>/<Type><extension>``; MessageDefinitionNotFoundError if absent."""
-    pkg, ns, name = split_type_name(type_name)
-    tried = []
-    for share in share_directories(pkg):
-        p = share / ns / f"{name}{extension}"
-        if p.is_file():
-            return p
-        tried.append(str(p))
+    shares += [Path(p) / "share" / pkg for p in (sys.prefix, os.environ.get("VIRTUAL_ENV")) if p]
+    for share in shares:
+        if (share / ns / f"{name}.msg").is_file():
+            return share / ns / f"{name}.msg"
     raise MessageDefinitionNotFoundError(
-        f"no {extension} file for {type_name!r} (looked in: {', '.join(tried) or 'nowhere'}); "
+        f"no .msg file for {type_name!r} (looked in: {', '.join(str(s / ns) for s in shares)}); "
         f"install the package that defines it and set AMENT_PREFIX_PATH to its install prefix")
 
 
-def _dependencies(text: str, package: str, encoding: str) -> list:
-    if encoding == "ros2idl":
-        return sorted(set(_IDL_INCLUDE.findall(text)))
-    deps = set()
-    for field_type in _MSG_FIELD_TYPE.findall(text):
-        if field_type in _PRIMITIVES:
-            continue
-        deps.add(field_type if "/" in field_type else f"{package}/{field_type}")
-    return sorted(deps)
-
-
-def _full_text(root: str, encoding: str) -> str:
-    extension = ".msg" if encoding == "ros2msg" else ".idl"
-    header = "MSG: " if encoding == "ros2msg" else "IDL: "
-    seen = set()
-
-    def append(type_name: str, depth: int) -> str:
-        if depth <= 0:
-            raise MessageDefinitionNotFoundError(f"dependencies of {root!r} nest too deeply")
-        text = interface_file(type_name, extension).read_text(encoding="utf-8")
-        out = text
-        for dep in _dependencies(text, split_type_name(type_name)[0], encoding):
-            if dep not in seen:
-                seen.add(dep)
-                out += "\n" + DELIMITER + header + dep + "\n" + append(dep, depth - 1)
-        return out
-
-    body = append(root, 50)
-    return body if encoding == "ros2msg" else DELIMITER + header + root + "\n" + body
-
-
-def type_hash(type_name: str) -> str:
-    """RIHS01 hash of a type from its ``.json`` ('' if rosidl installed no .json)."""
-    try:
-        path = interface_file(type_name, ".json")
-    except MessageDefinitionNotFoundError:
-        return ""
-    hashes = json.loads(path.read_text(encoding="utf-8")).get("type_hashes", [])
-    return hashes[0]["hash_string"] if hashes else ""
+def _nested(field) -> str | None:
+    """The type a parsed field refers to ('pkg/msg/Type'), or None for a primitive."""
+    node, arg = field
+    if node in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+        node, arg = arg[0]
+    return arg if node == Nodetype.NAME else None
 
 
 @lru_cache(maxsize=None)
 def message_definition(type_name: str) -> MessageDefinition:
     """Schema text and type hash of ``type_name`` exactly as rosbag2 would record them."""
-    name = normalize_type_name(type_name)
-    try:
-        interface_file(name, ".msg")
-        encoding = "ros2msg"
-    except MessageDefinitionNotFoundError:
-        interface_file(name, ".idl")  # raises with the full explanation if neither exists
-        encoding = "ros2idl"
-    return MessageDefinition(name, encoding, _full_text(name, encoding), type_hash(name))
+    root = normalize_type_name(type_name)
+    store = get_typestore(Stores.EMPTY)
+    seen = set()
+
+    def text_of(name: str, depth: int) -> str:
+        if depth <= 0:
+            raise MessageDefinitionNotFoundError(f"dependencies of {root!r} nest too deeply")
+        text = interface_file(name).read_text(encoding="utf-8")
+        types = get_types_from_msg(text, name)
+        store.register(types)
+        out = text
+        deps = {_nested(f) for _field, f in types[name][1]} - {None}
+        for dep in sorted(deps):
+            if dep not in seen:
+                seen.add(dep)
+                short = dep.replace("/msg/", "/")
+                out += "\n" + DELIMITER + "MSG: " + short + "\n" + text_of(dep, depth - 1)
+        return out
+
+    text = text_of(root, 50)
+    installed = interface_file(root).with_suffix(".json")
+    if installed.is_file():
+        hashes = json.loads(installed.read_text(encoding="utf-8")).get("type_hashes", [])
+        if hashes:
+            return MessageDefinition(root, "ros2msg", text, hashes[0]["hash_string"])
+    return MessageDefinition(root, "ros2msg", text, store.hash_rihs01(root))

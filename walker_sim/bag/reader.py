@@ -1,15 +1,19 @@
 """Tolerant reading of a rosbag2 MCAP bag that may be truncated or corrupt.
 
-:class:`BagReader` walks the data section record by record, in file order
-(the order in which the recorder received the messages):
+:class:`BagReader` reads the data section in file order (the order in which
+the recorder received the messages) with ``mcap.stream_reader.StreamReader``,
+which yields every complete record and raises where the file is cut or its
+framing is broken.  Chunks come out whole (``emit_chunks``) and are opened one
+at a time (``breakup_chunk`` with CRC check), so that
 
-* a chunk whose compressed data, size or CRC is wrong is skipped, and the
-  message indexes that follow it say how many messages it held;
-* where the record framing itself is broken (a damaged length, a file cut in
-  the middle of a record) it looks for the next chunk that decompresses with
-  a matching CRC and carries on from there;
-* a valid footer and summary, or ``metadata.yaml``, give the expected number
-  of messages per topic, so the report can say exactly what was lost.
+* a chunk whose data does not decompress or whose CRC is wrong is skipped, and
+  the message indexes that follow it say how many messages it held;
+* where the framing itself is broken (a damaged length, a file cut in the
+  middle of a record) the reader looks for the next chunk that decompresses
+  with a matching CRC and goes on from there with a new StreamReader;
+* a summary whose CRC holds (read with ``mcap.reader.SeekingReader``), or
+  ``metadata.yaml``, gives the expected number of messages per topic, so the
+  report can say exactly what was lost.
 
 Nothing here raises on damage: it is recorded in :class:`ReadReport`.
 """
@@ -22,10 +26,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
-from . import mcap_records as rec
-from .errors import BagNotFoundError, RecordError
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.reader import FOOTER_SIZE, MAGIC_SIZE, SeekingReader
+from mcap.records import Channel, Chunk, DataEnd, Footer, Message, MessageIndex, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk, read_magic
+
+from .errors import BagNotFoundError
 from .metadata import METADATA_FILE, load_qos_profiles, read_metadata_yaml
 from .msgdefs import MessageDefinition
+
+# what reading a damaged stretch can raise (zstd, CRC, struct, utf-8 and framing errors)
+DAMAGE_ERRORS = (McapError, ValueError, struct.error, zstandard.ZstdError, EOFError, OSError)
+_OPCODES = frozenset(int(op) for op in Opcode)
 
 
 class BagMessage(NamedTuple):
@@ -73,7 +88,6 @@ class ReadReport:
     """What a read found and what it lost."""
 
     path: str
-    file_size: int = 0
     complete: bool = False          # footer and summary intact
     metadata_yaml: bool = False     # a readable metadata.yaml sits beside the file
     messages: int = 0
@@ -85,8 +99,6 @@ class ReadReport:
     lost_in_damage: dict = field(default_factory=dict)  # per topic, from damaged chunks' indexes
     first_log_ns: int | None = None
     last_log_ns: int | None = None
-    readable_until: int = 0         # end offset of the last record that could be read
-    finished: bool = False          # the whole file has been walked
 
     @property
     def ok(self) -> bool:
@@ -115,17 +127,14 @@ class ReadReport:
             lines[0] += (f", log time {self.first_log_ns * 1e-9:.3f}..{self.last_log_ns * 1e-9:.3f} s"
                          f" ({(self.last_log_ns - self.first_log_ns) * 1e-9:.3f} s)")
         if self.ok:
-            lines.append("bag is complete: nothing lost")
-            return "\n".join(lines)
+            return "\n".join(lines + ["bag is complete: nothing lost"])
         if not self.complete:
             lines.append("no valid summary/footer: the recorder did not finish this file "
                          "(killed?) or its end is damaged")
-        for d in self.damage:
-            lines.append("lost: " + d.describe())
+        lines += ["lost: " + d.describe() for d in self.damage]
         lost = {t: n for t, n in self.lost_per_topic.items() if n}
         if lost:
-            src = ("expected counts" if self.expected_per_topic is not None
-                   else "damaged chunks' indexes")
+            src = "expected counts" if self.expected_per_topic is not None else "damaged chunks' indexes"
             lines.append(f"lost messages ({src}): "
                          + ", ".join(f"{t}: {n}" for t, n in sorted(lost.items())))
         if self.expected_per_topic is None and not self.complete:
@@ -133,37 +142,21 @@ class ReadReport:
                          "cannot be counted from the file")
         return "\n".join(lines)
 
-    def as_dict(self) -> dict:
-        return {
-            "path": self.path, "complete": self.complete, "messages": self.messages,
-            "per_topic": dict(self.per_topic), "chunks": self.chunks,
-            "damaged_chunks": self.damaged_chunks, "unreadable_bytes": self.unreadable_bytes,
-            "lost_per_topic": self.lost_per_topic, "lost_messages": self.lost_messages,
-            "damage": [d.describe() for d in self.damage],
-            "first_log_ns": self.first_log_ns, "last_log_ns": self.last_log_ns,
-        }
-
 
 def resolve_bag(bag) -> tuple:
     """(bag_dir, mcap_path) for a bag directory or an ``.mcap`` file; BagNotFoundError if neither."""
     path = Path(bag)
     if path.is_file():
         return path.parent, path
-    if path.is_dir():
-        info = read_metadata_yaml(path)
-        names = []
-        if info:
-            names += [Path(p).name for p in info.get("relative_file_paths", []) or []]
-        names.append(f"{path.name}_0.mcap")
-        for name in names:
-            if (path / name).is_file():
-                return path, path / name
-        found = sorted(path.glob("*.mcap"))
-        if found:
-            return path, found[0]
-        raise BagNotFoundError(f"{path} holds no .mcap file: give a bag directory written by "
-                               f"walker_record (it holds <name>_0.mcap) or an .mcap file")
-    raise BagNotFoundError(f"no bag at {path}: give a bag directory or an .mcap file")
+    if not path.is_dir():
+        raise BagNotFoundError(f"no bag at {path}: give a bag directory or an .mcap file")
+    info = read_metadata_yaml(path) or {}
+    names = [Path(p).name for p in info.get("relative_file_paths", []) or []]
+    for p in [path / n for n in names + [f"{path.name}_0.mcap"]] + sorted(path.glob("*.mcap")):
+        if p.is_file():
+            return path, p
+    raise BagNotFoundError(f"{path} holds no .mcap file: give a bag directory written by "
+                           f"walker_record (it holds <name>_0.mcap) or an .mcap file")
 
 
 class BagReader:
@@ -175,325 +168,240 @@ class BagReader:
 
     def __init__(self, bag):
         self.bag_dir, self.mcap_path = resolve_bag(bag)
-        self.metadata = read_metadata_yaml(self.bag_dir) \
-            if (self.bag_dir / METADATA_FILE).exists() else None
-        self.report = ReadReport(path=str(self.mcap_path))
-        self.report.metadata_yaml = self.metadata is not None
-        self.schemas: dict = {}
-        self.channels: dict = {}
-        self._statistics = None        # from an intact summary
-        self._topics: dict | None = None
+        self.metadata = read_metadata_yaml(self.bag_dir)
+        self.report = self._new_report()
+        self.schemas: dict = {}        # id -> mcap.records.Schema
+        self.channels: dict = {}       # id -> mcap.records.Channel
+        self._summary = None           # mcap Summary, when its CRC holds
 
-    # -- public ---------------------------------------------------------------
+    def _new_report(self) -> ReadReport:
+        return ReadReport(path=str(self.mcap_path), metadata_yaml=self.metadata is not None)
+
     def topics(self) -> dict:
         """name -> :class:`TopicInfo` (schema and channel records found anywhere readable)."""
-        if self._topics is None:
-            self.report = ReadReport(path=str(self.mcap_path), metadata_yaml=self.metadata is not None)
-            with _Scan(self, decode_chunks=False, report=self.report) as scan:
-                for _ in scan.run():
+        if not self.channels:
+            self.report = self._new_report()
+            with open(self.mcap_path, "rb") as f:
+                self._read_summary(f, self.mcap_path.stat().st_size, self.report)
+            if not self.channels:      # no summary: the channels are in the chunks
+                for _ in self.raw_messages():
                     pass
-                if scan.saw_chunks and not self.channels:  # channels only inside chunks
-                    with _Scan(self, decode_chunks=True) as scan2:
-                        for _ in scan2.run():
-                            pass
-            self._topics = self._topic_table()
-        return dict(self._topics)
+        out = {}
+        for cid, ch in sorted(self.channels.items()):
+            sch = self.schemas.get(ch.schema_id)
+            type_hash = ch.metadata.get("topic_type_hash", "")
+            try:
+                definition = sch and MessageDefinition(sch.name, sch.encoding, sch.data.decode(),
+                                                       type_hash)
+            except UnicodeDecodeError:
+                definition = None
+            try:
+                qos = load_qos_profiles(ch.metadata.get("offered_qos_profiles", ""))
+            except Exception:   # yaml errors of a damaged record
+                qos = []
+            out[ch.topic] = TopicInfo(ch.topic, self._type_of(ch), cid, qos, type_hash,
+                                      definition or None)
+        return out
 
     def messages(self, topics=None):
         """Yield :class:`BagMessage` for ``topics`` (names; default all) in file order."""
-        for _cid, _seq, log, pub, data, name, type_name in self._iter(topics):
+        for _cid, _seq, log, pub, data, name, type_name in self.raw_messages(topics):
             yield BagMessage(name, type_name, data, log, pub)
 
     def raw_messages(self, topics=None):
         """Like :meth:`messages`, as (channel_id, sequence, log_time_ns, publish_time_ns, data,
-        topic, type_name) tuples (recovery keeps channel ids and sequence numbers)."""
-        return self._iter(topics)
-
-    def _iter(self, topics):
+        topic, type_name) tuples (recovery keeps sequence numbers)."""
         wanted = None if topics is None else set(topics)
-        report = self.report = ReadReport(path=str(self.mcap_path),
-                                          metadata_yaml=self.metadata is not None)
-        per_topic = report.per_topic
-        orphans: dict = {}
-        names: dict = {}
-        with _Scan(self, decode_chunks=True, report=report) as scan:
-            for cid, seq, log, pub, data in scan.run():
-                topic = names.get(cid)
-                if topic is None:
-                    ch = self.channels.get(cid)
-                    if ch is None:
-                        orphans[cid] = orphans.get(cid, 0) + 1
-                        continue
-                    sch = self.schemas.get(ch.schema_id)
-                    topic = names[cid] = (ch.topic, sch.name if sch else
-                                          self._type_from_metadata(ch.topic))
-                name, type_name = topic
-                per_topic[name] = per_topic.get(name, 0) + 1
-                report.messages += 1
-                if report.first_log_ns is None or log < report.first_log_ns:
-                    report.first_log_ns = log
-                if report.last_log_ns is None or log > report.last_log_ns:
-                    report.last_log_ns = log
-                if wanted is None or name in wanted:
-                    yield cid, seq, log, pub, data, name, type_name
-        for cid, n in orphans.items():
-            report.damage.append(Damage(0, 0, "messages", f"channel {cid} has no readable "
-                                        "channel record, its messages cannot be attributed",
-                                        messages=n))
-        self._topics = self._topic_table()
+        report = self.report = self._new_report()
+        per_topic, orphans, names = report.per_topic, {}, {}
+        for cid, seq, log, pub, data in self._scan(report):
+            if cid not in names:
+                ch = self.channels.get(cid)
+                if ch is None:
+                    orphans[cid] = orphans.get(cid, 0) + 1
+                    continue
+                names[cid] = (ch.topic, self._type_of(ch))
+            name, type_name = names[cid]
+            per_topic[name] = per_topic.get(name, 0) + 1
+            report.messages += 1
+            report.first_log_ns = log if report.first_log_ns is None else min(report.first_log_ns, log)
+            report.last_log_ns = log if report.last_log_ns is None else max(report.last_log_ns, log)
+            if wanted is None or name in wanted:
+                yield cid, seq, log, pub, data, name, type_name
+        report.damage += [Damage(0, 0, "messages", f"channel {cid} has no readable channel record, "
+                                 "its messages cannot be attributed", messages=n)
+                          for cid, n in orphans.items()]
         report.expected_per_topic = self._expected_counts()
-        for name in (report.expected_per_topic or {}):
+        for name in report.expected_per_topic or {}:
             per_topic.setdefault(name, 0)
-        report.finished = True
 
-    # -- internals ------------------------------------------------------------
-    def _topic_table(self) -> dict:
-        out = {}
-        for cid in sorted(self.channels):
-            ch = self.channels[cid]
-            sch = self.schemas.get(ch.schema_id)
-            type_hash = ch.metadata.get("topic_type_hash", "")
-            definition = None
-            if sch is not None:
-                try:
-                    definition = MessageDefinition(sch.name, sch.encoding, sch.data.decode("utf-8"),
-                                                   type_hash)
-                except UnicodeDecodeError:
-                    definition = None
-            type_name = sch.name if sch is not None else self._type_from_metadata(ch.topic)
-            try:
-                qos = load_qos_profiles(ch.metadata.get("offered_qos_profiles", ""))
-            except Exception:
-                qos = []
-            out[ch.topic] = TopicInfo(ch.topic, type_name, cid, qos, type_hash, definition)
-        return out
-
-    def _type_from_metadata(self, topic: str) -> str:
+    def type_from_metadata(self, topic: str) -> str:
+        """The type ``metadata.yaml`` gives ``topic`` ('' if it does not)."""
         for t in (self.metadata or {}).get("topics_with_message_count", []) or []:
-            md = t.get("topic_metadata", {})
-            if md.get("name") == topic:
-                return md.get("type", "")
+            if t.get("topic_metadata", {}).get("name") == topic:
+                return t["topic_metadata"].get("type", "")
         return ""
 
+    def _type_of(self, channel) -> str:
+        sch = self.schemas.get(channel.schema_id)
+        return sch.name if sch is not None else self.type_from_metadata(channel.topic)
+
     def _expected_counts(self) -> dict | None:
-        stats = self._statistics
-        if stats is not None:
-            return {self.channels[c].topic: n for c, n in stats.channel_counts.items()
+        if self._summary is not None and self._summary.statistics is not None:
+            return {self.channels[c].topic: n
+                    for c, n in self._summary.statistics.channel_message_counts.items()
                     if c in self.channels}
-        if self.metadata:
+        try:
+            return {t["topic_metadata"]["name"]: int(t["message_count"])
+                    for t in self.metadata["topics_with_message_count"] or []}
+        except (KeyError, TypeError, ValueError):
+            return None
+
+    def _read_summary(self, f, size: int, report: ReadReport) -> int:
+        """Read footer and summary if intact; returns where the data section ends."""
+        footer_at = size - FOOTER_SIZE - MAGIC_SIZE
+        try:
+            f.seek(footer_at)
+            footer = next(StreamReader(f, skip_magic=True, record_size_limit=FOOTER_SIZE).records)
+            read_magic(ReadDataStream(f))
+        except (StopIteration, *DAMAGE_ERRORS):
+            return size
+        if not isinstance(footer, Footer) or not (footer.summary_start == 0
+                                                  or MAGIC_SIZE <= footer.summary_start <= footer_at):
+            return size
+        if footer.summary_start == 0:      # finished, but written without a summary
+            report.complete = True
+            return footer_at
+        f.seek(footer.summary_start)
+        covered = f.read(footer_at + FOOTER_SIZE - 4 - footer.summary_start)  # up to the CRC
+        if footer.summary_crc and zlib.crc32(covered) != footer.summary_crc:
+            report.damage.append(Damage(footer.summary_start, size - footer.summary_start, "summary",
+                                        "summary CRC mismatch: summary ignored"))
+            return size
+        try:
+            f.seek(0)
+            self._summary = SeekingReader(f).get_summary()
+        except DAMAGE_ERRORS as exc:
+            report.damage.append(Damage(footer.summary_start, footer_at - footer.summary_start,
+                                        "summary", f"summary unreadable ({exc}): ignored"))
+            return size
+        for sid, s in self._summary.schemas.items():
+            self.schemas.setdefault(sid, s)
+        for cid, c in self._summary.channels.items():
+            self.channels.setdefault(cid, c)
+        report.complete = True
+        return footer.summary_start
+
+    def _scan(self, report: ReadReport):
+        """Yield (channel id, sequence, log time, publish time, data) of every readable
+        message in file order, recording schemas, channels and damage on the way."""
+        size = self.mcap_path.stat().st_size
+        with open(self.mcap_path, "rb") as f:
             try:
-                return {t["topic_metadata"]["name"]: int(t["message_count"])
-                        for t in self.metadata.get("topics_with_message_count", []) or []}
-            except (KeyError, TypeError, ValueError):
-                return None
-        return None
+                read_magic(ReadDataStream(f))
+            except DAMAGE_ERRORS:
+                report.damage.append(Damage(0, size, "file", "not an MCAP file (bad or missing magic)"))
+                return
+            pos, limit = MAGIC_SIZE, self._read_summary(f, size, report)
+            while pos is not None and pos < limit:
+                bad_chunk = None   # the damaged chunk the next message indexes belong to
+                f.seek(pos)
+                try:
+                    for record in StreamReader(f, skip_magic=True, emit_chunks=True,
+                                               record_size_limit=limit - pos).records:
+                        end = f.tell()
+                        if end > limit:
+                            raise EOFError("record runs past the data section")
+                        if isinstance(record, (DataEnd, Footer)):
+                            return
+                        records = [record]
+                        if isinstance(record, Chunk):
+                            bad_chunk, records = self._open_chunk(record, pos, end, report)
+                        elif isinstance(record, MessageIndex) and bad_chunk and record.records:
+                            bad_chunk.messages = (bad_chunk.messages or 0) + len(record.records)
+                            ch = self.channels.get(record.channel_id)
+                            if ch is not None:
+                                report.lost_in_damage[ch.topic] = \
+                                    report.lost_in_damage.get(ch.topic, 0) + len(record.records)
+                        for r in records:
+                            if isinstance(r, Message):
+                                yield r.channel_id, r.sequence, r.log_time, r.publish_time, r.data
+                            elif isinstance(r, Schema):
+                                self.schemas[r.id] = r
+                            elif isinstance(r, Channel):
+                                self.channels[r.id] = r
+                        pos = end
+                    return
+                except DAMAGE_ERRORS as exc:
+                    if pos < size:   # else the file ends after its last complete record
+                        pos = self._damaged_record(f, pos, limit, exc, report)
+                    else:
+                        return
 
+    @staticmethod
+    def _open_chunk(chunk, pos: int, end: int, report: ReadReport) -> tuple:
+        """(None, records) of a good chunk, (Damage, []) of one that does not decompress or check."""
+        try:
+            records = breakup_chunk(chunk, validate_crc=True)
+        except DAMAGE_ERRORS as exc:
+            dmg = Damage(pos, end - pos, "chunk", str(exc), chunk.message_start_time,
+                         chunk.message_end_time)
+            report.damage.append(dmg)
+            report.damaged_chunks += 1
+            return dmg, []
+        report.chunks += 1
+        return None, records
 
-class _Scan:
-    """One pass over the file (a context manager holding the mmap)."""
-
-    def __init__(self, reader: BagReader, decode_chunks: bool, report: ReadReport | None = None):
-        self.reader = reader
-        self.decode_chunks = decode_chunks
-        self.report = report or ReadReport(path=str(reader.mcap_path))
-        self.saw_chunks = False
-        self._file = None
-        self.mm = None
-
-    def __enter__(self):
-        self._file = open(self.reader.mcap_path, "rb")
-        size = Path(self.reader.mcap_path).stat().st_size
-        self.report.file_size = size
-        self.mm = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ) if size else b""
-        return self
-
-    def __exit__(self, *exc):
-        if isinstance(self.mm, mmap.mmap):
+    def _damaged_record(self, f, pos: int, limit: int, exc, report: ReadReport) -> int | None:
+        """Record the stretch from ``pos`` to the next good chunk; returns that chunk's offset."""
+        head = ReadDataStream(f)
+        f.seek(pos)
+        try:
+            op, length = head.read1(), head.read8()
+        except DAMAGE_ERRORS:
+            report.damage.append(Damage(pos, limit - pos, "tail", "file ends inside a record header"))
+            return None
+        nxt = self._resync(f, pos + 1, limit)
+        dmg = Damage(pos, (limit if nxt is None else nxt) - pos, "tail" if nxt is None else "record",
+                     f"unreadable record framing (opcode 0x{op:02x}: {exc})")
+        if op in _OPCODES and pos + head.count + length > limit:
+            dmg.reason = f"record (opcode 0x{op:02x}) of {length} bytes runs past the end of the file"
+        if op == Opcode.CHUNK:
             try:
-                self.mm.close()
-            except BufferError:   # a consumer stopped early and still holds a view: GC closes it
+                start, stop = head.read8(), head.read8()
+                if start <= stop:
+                    dmg.start_ns, dmg.end_ns = start, stop
+                    dmg.reason += " (a chunk: the one being written when the file was cut?)"
+            except DAMAGE_ERRORS:
                 pass
-        self._file.close()
-        return False
+        report.damage.append(dmg)
+        return nxt
 
-    # -- summary --------------------------------------------------------------
-    def _read_summary(self) -> int | None:
-        """Parse footer + summary; returns where the data section ends, or None."""
-        mm, size, r = self.mm, len(self.mm), self.reader
-        if size < 8 + 9 + 4 + rec.FOOTER_BYTES + 8 or mm[size - 8:] != rec.MAGIC:
-            return None
-        fpos = size - 8 - rec.FOOTER_BYTES
-        op, length = rec.RECORD_HEADER.unpack_from(mm, fpos)
-        if op != rec.FOOTER or length != 20:
-            return None
-        summary_start, _offsets, crc = rec.decode_footer(mm[fpos + 9:fpos + 29])
-        if summary_start == 0:
-            self.report.complete = True   # finished, but written without a summary
-            return fpos
-        if not 8 <= summary_start <= fpos:
-            return None
-        if crc and zlib.crc32(mm[summary_start:fpos + 25]) != crc:
-            self.report.damage.append(Damage(summary_start, size - summary_start, "summary",
-                                             "summary CRC mismatch: summary ignored"))
-            return None
-        schemas, channels, chunk_offsets, stats = {}, {}, [], None
-        try:
-            for op, body in rec.iter_chunk_records(mm[summary_start:fpos]):
-                if op == rec.SCHEMA:
-                    s = rec.decode_schema(body)
-                    schemas[s.id] = s
-                elif op == rec.CHANNEL:
-                    c = rec.decode_channel(body)
-                    channels[c.id] = c
-                elif op == rec.STATISTICS:
-                    stats = rec.decode_statistics(body)
-                elif op == rec.CHUNK_INDEX:
-                    chunk_offsets.append(struct.unpack_from("<Q", body, 16)[0])
-        except (RecordError, struct.error) as exc:
-            self.report.damage.append(Damage(summary_start, fpos - summary_start, "summary",
-                                             f"summary unreadable ({exc}): ignored"))
-            return None
-        for sid, s in schemas.items():
-            r.schemas.setdefault(sid, s)
-        for cid, c in channels.items():
-            r.channels.setdefault(cid, c)
-        r._statistics = stats
-        self.chunk_offsets = sorted(chunk_offsets)
-        self.report.complete = True
-        return summary_start
-
-    # -- data section ---------------------------------------------------------
-    def run(self):
-        mm, report, r = self.mm, self.report, self.reader
-        size = len(mm)
-        self.chunk_offsets = []
-        if size < 8 or mm[:8] != rec.MAGIC:
-            report.damage.append(Damage(0, size, "file", "not an MCAP file (bad or missing magic)"))
-            return
-        limit = self._read_summary()
-        if limit is None:
-            limit = size
-        pos = 8
-        report.readable_until = 8
-        bad_chunk: Damage | None = None   # the damaged chunk the next message indexes belong to
-        while pos < limit:
-            if limit - pos < 9:
-                report.damage.append(Damage(pos, limit - pos, "tail",
-                                            "file ends inside a record header"))
-                break
-            op, length = rec.RECORD_HEADER.unpack_from(mm, pos)
-            end = pos + 9 + length
-            if (op not in rec.KNOWN_OPCODES and op < 0x80) or end > limit:
-                nxt = self._resync(pos + 1, limit)
-                what = "tail" if nxt is None else "record"
-                reason = (f"record (opcode 0x{op:02x}) of {length} bytes runs past the end of the file"
-                          if end > limit and op in rec.KNOWN_OPCODES
-                          else f"unreadable record framing (opcode 0x{op:02x})")
-                dmg = Damage(pos, (nxt if nxt is not None else limit) - pos, what, reason)
-                if op == rec.CHUNK and limit - pos >= 9 + rec.CHUNK_FIXED:
-                    start, stop = struct.unpack_from("<QQ", mm, pos + 9)
-                    if start <= stop:
-                        dmg.start_ns, dmg.end_ns = start, stop
-                        dmg.reason += " (a chunk: the one being written when the file was cut?)"
-                report.damage.append(dmg)
-                if nxt is None:
-                    break
-                pos, bad_chunk = nxt, None
-                continue
-            body = memoryview(mm)[pos + 9:end]
+    def _resync(self, f, pos: int, limit: int) -> int | None:
+        """Offset of the next chunk at or after ``pos`` that decompresses with a good CRC:
+        from the chunk indexes of an intact summary, else by looking for the chunk opcode."""
+        def good_chunk_at(off: int) -> bool:
             try:
-                if op == rec.CHUNK:
-                    self.saw_chunks = True
-                    bad_chunk = None
-                    if self.decode_chunks:
-                        msgs, dmg = self._chunk(pos, body)
-                        if dmg is not None:
-                            bad_chunk = dmg
-                            report.damage.append(dmg)
-                            report.damaged_chunks += 1
-                        else:
-                            report.chunks += 1
-                            yield from msgs
-                elif op == rec.MESSAGE_INDEX:
-                    if bad_chunk is not None:
-                        cid, entries = rec.decode_message_index(body)
-                        bad_chunk.messages = (bad_chunk.messages or 0) + len(entries)
-                        ch = r.channels.get(cid)
-                        if ch is not None and entries:
-                            report.lost_in_damage[ch.topic] = \
-                                report.lost_in_damage.get(ch.topic, 0) + len(entries)
-                elif op == rec.MESSAGE:
-                    yield rec.decode_message(body)
-                elif op == rec.SCHEMA:
-                    s = rec.decode_schema(body)
-                    r.schemas[s.id] = s
-                elif op == rec.CHANNEL:
-                    c = rec.decode_channel(body)
-                    r.channels[c.id] = c
-                elif op in (rec.DATA_END, rec.FOOTER):
-                    report.readable_until = end
-                    break
-            except (RecordError, struct.error) as exc:
-                report.damage.append(Damage(pos, end - pos, "record",
-                                            f"opcode 0x{op:02x} unreadable: {exc}"))
-            pos = end
-            report.readable_until = end
-
-    def _chunk(self, pos: int, body) -> tuple:
-        """(messages, None) for a good chunk, ([], Damage) for a bad one."""
-        start = stop = None
-        try:
-            h = rec.decode_chunk_header(body)
-            if h.start_ns <= h.end_ns:
-                start, stop = h.start_ns, h.end_ns
-            data = rec.decompress(h.compression, body[h.data_offset:h.data_offset + h.compressed_size],
-                                  h.uncompressed_size)
-            rec.check_crc(data, h.crc)
-            msgs = []
-            for op, inner in rec.iter_chunk_records(data):
-                if op == rec.MESSAGE:
-                    msgs.append(rec.decode_message(inner))
-                elif op == rec.SCHEMA:
-                    s = rec.decode_schema(inner)
-                    self.reader.schemas[s.id] = s
-                elif op == rec.CHANNEL:
-                    c = rec.decode_channel(inner)
-                    self.reader.channels[c.id] = c
-            return msgs, None
-        except (RecordError, struct.error) as exc:
-            return [], Damage(pos, 9 + len(body), "chunk", str(exc), start, stop)
-
-    def _valid_chunk_at(self, pos: int, limit: int) -> bool:
-        mm = self.mm
-        if pos + 9 + rec.CHUNK_FIXED + 12 > limit or mm[pos] != rec.CHUNK:
-            return False
-        (length,) = struct.unpack_from("<Q", mm, pos + 1)
-        if length < rec.CHUNK_FIXED + 12 or pos + 9 + length > limit:
-            return False
-        body = memoryview(mm)[pos + 9:pos + 9 + length]
-        try:
-            h = rec.decode_chunk_header(body)
-            if h.crc == 0 or h.start_ns > h.end_ns:
+                f.seek(off)
+                chunk = next(StreamReader(f, skip_magic=True, emit_chunks=True,
+                                          record_size_limit=limit - off).records)
+                return (isinstance(chunk, Chunk) and f.tell() <= limit and chunk.uncompressed_crc != 0
+                        and chunk.message_start_time <= chunk.message_end_time
+                        and breakup_chunk(chunk, validate_crc=True) is not None)
+            except (StopIteration, *DAMAGE_ERRORS):
                 return False
-            data = rec.decompress(h.compression, body[h.data_offset:], h.uncompressed_size)
-            rec.check_crc(data, h.crc)
-        except (RecordError, struct.error):
-            return False
-        return True
 
-    def _resync(self, pos: int, limit: int) -> int | None:
-        """Offset of the next chunk at or after ``pos`` that decompresses with a good CRC."""
-        for off in self.chunk_offsets:   # known from an intact summary
-            if off >= pos and self._valid_chunk_at(off, limit):
+        known = sorted(ci.chunk_start_offset for ci in (self._summary.chunk_indexes
+                                                        if self._summary else []))
+        for off in known:
+            if off >= pos and good_chunk_at(off):
                 return off
-        mm = self.mm
-        while True:
-            pos = mm.find(bytes([rec.CHUNK]), pos, limit)
-            if pos < 0:
-                return None
-            if self._valid_chunk_at(pos, limit):
-                return pos
-            pos += 1
+        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+            while (pos := mm.find(bytes([Opcode.CHUNK]), pos, limit)) >= 0:
+                if good_chunk_at(pos):
+                    return pos
+                pos += 1
+        return None
 
 
 def read_bag(bag, topics=None) -> tuple:

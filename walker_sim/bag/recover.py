@@ -1,11 +1,11 @@
 """Recovery of a bag whose recorder was killed or whose file was damaged.
 
-:func:`recover_bag` reads every readable record with the tolerant reader,
-writes a new, complete ``.mcap`` (summary, chunk and message indexes, the
-``rosbag2`` metadata record) next to the old one, and only then moves the old
-file aside as ``<name>.mcap.damaged`` (and an old ``metadata.yaml`` as
-``metadata.yaml.damaged``) and writes a fresh ``metadata.yaml``.  The original
-bytes are never overwritten or deleted.
+:func:`recover_bag` reads every readable message with the tolerant reader,
+writes them with :class:`BagWriter` into a new, complete ``.mcap`` (summary,
+chunk and message indexes, the ``rosbag2`` metadata record) next to the old
+one, and only then moves the old file aside as ``<name>.mcap.damaged`` (and
+an old ``metadata.yaml`` as ``metadata.yaml.damaged``) and writes a fresh
+``metadata.yaml``.  The original bytes are never overwritten or deleted.
 """
 from __future__ import annotations
 
@@ -33,20 +33,11 @@ class RecoveryReport:
     per_topic: dict = field(default_factory=dict)
     read: ReadReport | None = None       # what the tolerant reader found
 
-    @property
-    def lost_per_topic(self) -> dict:
-        return self.read.lost_per_topic if self.read else {}
-
-    @property
-    def lost_messages(self) -> int:
-        return self.read.lost_messages if self.read else 0
-
     def describe(self) -> str:
-        lines = []
         if not self.repaired:
-            lines.append(f"{self.bag_dir}: bag is complete, nothing to recover")
+            lines = [f"{self.bag_dir}: bag is complete, nothing to recover"]
         else:
-            lines.append(f"{self.bag_dir}: recovered {self.messages} messages into {self.mcap_path}")
+            lines = [f"{self.bag_dir}: recovered {self.messages} messages into {self.mcap_path}"]
             if self.damaged_path:
                 lines.append(f"original file kept as {self.damaged_path}")
             if self.metadata_damaged_path:
@@ -56,39 +47,30 @@ class RecoveryReport:
             lines.append(self.read.describe())
         return "\n".join(lines)
 
-    def as_dict(self) -> dict:
-        return {"bag_dir": self.bag_dir, "mcap_path": self.mcap_path, "repaired": self.repaired,
-                "damaged_path": self.damaged_path, "messages": self.messages,
-                "per_topic": dict(self.per_topic), "lost_per_topic": self.lost_per_topic,
-                "read": self.read.as_dict() if self.read else None}
-
 
 def _free_name(path: Path) -> Path:
-    if not path.exists():
-        return path
-    k = 1
-    while path.with_name(f"{path.name}.{k}").exists():
+    k = 0
+    while (out := path.with_name(f"{path.name}.{k}" if k else path.name)).exists():
         k += 1
-    return path.with_name(f"{path.name}.{k}")
+    return out
 
 
-def _definition(reader: BagReader, cid: int) -> tuple:
+def _add_topic(writer: BagWriter, reader: BagReader, cid: int) -> int:
+    """Add channel ``cid`` of the damaged file to ``writer`` with its recorded schema and QoS."""
     ch = reader.channels[cid]
     sch = reader.schemas.get(ch.schema_id)
-    type_hash = ch.metadata.get("topic_type_hash", "")
     if sch is not None:
         definition = MessageDefinition(sch.name, sch.encoding, sch.data.decode("utf-8", "replace"),
-                                       type_hash)
-    else:  # schema record lost: look the type up again
-        type_name = reader._type_from_metadata(ch.topic)
-        if not type_name:
-            raise MessageDefinitionNotFoundError(f"the schema of {ch.topic} is lost")
-        definition = message_definition(type_name)
+                                       ch.metadata.get("topic_type_hash", ""))
+    elif reader.type_from_metadata(ch.topic):   # schema record lost: look the type up again
+        definition = message_definition(reader.type_from_metadata(ch.topic))
+    else:
+        raise MessageDefinitionNotFoundError(f"the schema of {ch.topic} is lost")
     try:
         qos = load_qos_profiles(ch.metadata.get("offered_qos_profiles", ""))
-    except Exception:
+    except Exception:   # yaml errors of a damaged record
         qos = []
-    return ch.topic, definition, qos
+    return writer.add_topic(ch.topic, definition.type_name, qos, definition=definition)
 
 
 def recover_bag(bag, *, force: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZE) -> RecoveryReport:
@@ -102,8 +84,7 @@ def recover_bag(bag, *, force: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZ
     bag_dir, mcap = resolve_bag(bag)
     reader = BagReader(mcap)
     tmp = mcap.with_name(mcap.name + ".recovering")
-    if tmp.exists():
-        tmp.unlink()   # our own leftover from an interrupted recovery
+    tmp.unlink(missing_ok=True)   # our own leftover from an interrupted recovery
     custom = dict((reader.metadata or {}).get("custom_data") or {})
     writer = BagWriter(bag_dir, chunk_size, file_name=mcap.name, write_path=tmp, metadata_file=False,
                        custom_data=custom)
@@ -111,26 +92,22 @@ def recover_bag(bag, *, force: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZ
     skipped = 0
     try:
         for cid, seq, log, pub, data, _name, _type in reader.raw_messages():
-            new = ids.get(cid)
-            if new is None:
-                try:
-                    name, definition, qos = _definition(reader, cid)
-                except MessageDefinitionNotFoundError:
-                    skipped += 1
-                    continue
-                new = ids[cid] = writer.add_topic(name, definition.type_name, qos,
-                                                  definition=definition)
-            writer.write(new, data, log, pub, seq)
-        for cid in sorted(reader.channels):   # topics that kept no message
             if cid not in ids:
                 try:
-                    name, definition, qos = _definition(reader, cid)
-                    writer.add_topic(name, definition.type_name, qos, definition=definition)
-                except (MessageDefinitionNotFoundError, ValueError):
-                    pass
+                    ids[cid] = _add_topic(writer, reader, cid)
+                except MessageDefinitionNotFoundError:
+                    ids[cid] = None
+            if ids[cid] is None:
+                skipped += 1
+            else:
+                writer.write(ids[cid], data, log, pub, seq)
+        for cid in sorted(set(reader.channels) - set(ids)):   # topics that kept no message
+            try:
+                _add_topic(writer, reader, cid)
+            except (MessageDefinitionNotFoundError, ValueError):
+                pass
         report = reader.report
-        if skipped:
-            report.messages -= skipped
+        report.messages -= skipped
         if not writer.counts and not reader.channels:
             raise BagUnreadableError(f"nothing could be read from {mcap} (every file left as it was):\n"
                                      + report.describe())
