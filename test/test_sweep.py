@@ -129,6 +129,23 @@ def test_bad_spec_is_refused_with_a_clear_message(change, message):
         sweep.normalise_spec(raw)
 
 
+def test_sweepable_models_come_from_the_walker_registry():
+    from walker_sim import walkers
+    assert list(sweep.SWEEP_MODELS) == [w for w in walkers.names() if walkers.body_of(w) in sweep.SWEEP_BODIES]
+    assert "planar" in sweep.SWEEP_MODELS and sweep.get_model("planar").name == "planar"
+    for name in walkers.names():   # a registered walker without a sweep is refused like an unknown model
+        if name not in sweep.SWEEP_MODELS:
+            with pytest.raises(SweepError, match=f"model '{name}' cannot be swept in this build"):
+                sweep.normalise_spec({**BASE, "model": name})
+    no_model = {k: v for k, v in BASE.items() if k != "model"}
+    assert sweep.normalise_spec(no_model)["model"] == next(iter(sweep.SWEEP_MODELS)) == "planar"
+    # the model's settings are built from the walker's model and problem modules
+    walker = walkers.get("planar")
+    problem = sweep.get_model("planar").make(sweep.get_model("planar").defaults())
+    assert isinstance(problem, walker.problem_module().PlanarProblem)
+    assert problem.params == walker.model_module().PlanarParams()
+
+
 def test_spec_defaults_and_cells(spec):
     cells = sweep.expand_cells(spec)
     assert len(cells) == N_CELLS and len({c["cell_id"] for c in cells}) == N_CELLS

@@ -54,6 +54,43 @@ class SpecBase:
         return abs(span) / (self.scan - 1) / (self.refine - 1)
 
 
+# --- the closed loop -------------------------------------------------------------
+
+class Loop(NamedTuple):
+    """N closed loops run TOP to TOP (:func:`closed_loop`)."""
+
+    states: np.ndarray   # (N, steps + 1, d) TOP states (nan from a fall on)
+    alive: np.ndarray    # (N,) bool, no fall
+    reason: np.ndarray   # (N,) int8 fall code of the walker's REASONS (0 = none)
+    fell_at: np.ndarray  # (N,) step index of the fall (-1 = none)
+
+
+def closed_loop(x0, n_steps: int, step: Callable, dead=None) -> Loop:
+    """Run N closed loops at once: ``step(k, rows, x) -> (next TOP states, fall codes)`` at step k.
+
+    ``x0`` (N, d) or (N,) initial TOP states.  Only the rows still walking
+    are stepped (none left: the loop stops), unless ``dead`` is given: then
+    every row is, the fallen ones from the TOP state ``dead`` (the batch
+    keeps its shape).  A row falls at the first non-zero code.
+    """
+    x = np.array(x0, dtype=float)
+    n = x.shape[0]
+    x = x.reshape(n, -1)
+    states = np.full((n, n_steps + 1, x.shape[1]), np.nan)
+    states[:, 0] = x
+    alive, reason, fell_at = np.ones(n, dtype=bool), np.zeros(n, dtype=np.int8), np.full(n, -1)
+    for k in range(n_steps):
+        i = np.arange(n) if dead is not None else np.nonzero(alive)[0]
+        if i.size == 0:
+            break
+        nxt, code = step(k, i, x[i] if dead is None else np.where(alive[:, None], x, dead))
+        bad = (np.asarray(code) != 0) & alive[i]
+        reason[i[bad]], fell_at[i[bad]], alive[i[bad]] = np.asarray(code)[bad], k, False
+        x[i] = np.where(alive[i, None], np.reshape(nxt, (i.size, -1)), np.nan)
+        states[i, k + 1] = x[i]
+    return Loop(states, alive, reason, fell_at)
+
+
 # --- threshold scans -------------------------------------------------------------
 
 class Scan(NamedTuple):
@@ -164,8 +201,9 @@ def run_on_simulator(sim, answer: Callable, n_steps: int, max_time: float, on_to
                      timeout: str = "timeout", check: Callable | None = None) -> str:
     """Closed loop on a 1 ms simulator: ``answer()`` sets the action at each TOP, ``on_top(event)`` records it.
 
-    The caller has answered the first TOP (and scheduled its pushes).  Runs until ``sim.step`` reaches ``n_steps`` or a fall; ``check(event)``
-    may declare a fall the simulator does not see (a reason, or '').
+    The caller has answered the first TOP (and scheduled its pushes).  Runs
+    until ``sim.step`` reaches ``n_steps`` or a fall; ``check(event)`` may
+    declare a fall the simulator does not see (a reason, or '').
     Returns the fall reason ('' when all steps were walked; ``timeout`` when
     no TOP came within ``max_time`` s).
     """

@@ -50,7 +50,8 @@ import numpy as np
 from walker_sim import perturbations as pert
 from walker_sim.models.planar import PlanarParams
 from ...control_laws import CONTROLLER_TYPES, LawFactory
-from .core import Figures, Report, SpecBase, ge, intervals, most_common, run_on_simulator, threshold
+from .core import Figures, Report, SpecBase, closed_loop, ge, intervals, most_common, run_on_simulator, \
+    threshold
 
 P = PlanarParams()
 CONTROLLERS = CONTROLLER_TYPES    # the control laws compared (the other walkers: the DP tables only)
@@ -116,28 +117,20 @@ def rollout(law, x0, n_steps: int, params: PlanarParams = P, height_changes=None
     (N, n_steps) rad/s added to what the law sees (clipped to [0, 3]);
     ``mass``, ``leg_length``, ``max_ankle_torque`` (N,) simulated values.
     """
-    x = np.array(x0, dtype=float).reshape(-1)
-    n = x.size
-    alive = np.ones(n, dtype=bool)
-    reason = np.zeros(n, dtype=np.int8)
-    fell_at = np.full(n, -1)
-    traj = [x.copy()] if record else None
-    zeros = np.zeros(n)
-    for k in range(n_steps):
-        xs = np.where(alive, x, 0.5)
+    zeros = np.zeros(np.size(x0))
+
+    def step(k, i, x):
+        xs = x[:, 0]
         obs = xs if noise is None else np.clip(xs + noise[:, k], 0.0, params.max_pitch_rate)
         phi, tau = _actions(law, obs)
         r = pert.perturbed_step_map(xs, phi, tau, params,
                                     zeros if height_changes is None else height_changes[:, k],
                                     push if k == 0 else 0.0, push_phase, mass, leg_length, max_ankle_torque)
-        new = alive & r.fell
-        reason[new] = r.reason[new]
-        fell_at[new] = k
-        alive &= ~r.fell
-        x = np.where(alive, r.next_pitch_rate, np.nan)
-        if record:
-            traj.append(x.copy())
-    return Rollout(x, alive, reason, fell_at, np.array(traj).T if record else None)
+        return r.next_pitch_rate, r.reason
+
+    loop = closed_loop(np.reshape(x0, -1), n_steps, step, dead=0.5)     # every row, a fixed batch shape
+    rates = np.ascontiguousarray(loop.states[..., 0].T).T     # (N, n_steps + 1), steps outermost in memory
+    return Rollout(rates[:, -1], loop.alive, loop.reason, loop.fell_at, rates if record else None)
 
 
 def basin(law, x_star: float, spec: RobustnessSpec = RobustnessSpec(), params: PlanarParams = P):

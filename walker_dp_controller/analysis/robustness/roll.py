@@ -51,8 +51,8 @@ from walker_sim import perturbations as pert
 from walker_sim.models import roll
 from walker_sim.models.roll import RollParams
 from ...problems.roll import clip_action, policy_actions
-from .core import Figures, Report, SpecBase, intervals, inward as _inward, most_common, run_on_simulator, \
-    scan_thresholds
+from .core import Figures, Report, SpecBase, closed_loop, intervals, inward as _inward, most_common, \
+    run_on_simulator, scan_thresholds
 
 P = RollParams()
 CONTROLLERS = ("dp",)
@@ -138,27 +138,19 @@ def rollout(law, x0, steps: int, params: RollParams = P, push=None, noise=None, 
     action is chosen; ``noise`` (n, steps, 3) added to the state the law sees;
     ``mass``, ``leg_length``, ``torque_limit`` (n,): scales of the simulated walker.
     """
-    x = np.array(np.atleast_2d(x0), dtype=float)
-    n = x.shape[0]
-    mass, leg, lim = (np.ones(n) * (1.0 if a is None else np.asarray(a, dtype=float))
+    x0 = np.atleast_2d(x0)
+    mass, leg, lim = (np.ones(x0.shape[0]) * (1.0 if a is None else np.asarray(a, dtype=float))
                       for a in (mass, leg_length, torque_limit))
-    alive, reason = np.ones(n, dtype=bool), np.zeros(n, dtype=np.int8)
-    states = np.full((n, steps + 1, 3), np.nan)
-    states[:, 0] = x
-    for k in range(steps):
-        i = np.nonzero(alive)[0]
-        if i.size == 0:
-            break
-        xs = x[i]
+
+    def step(k, i, xs):
         phi, phr, tau = policy_actions(law, xs if noise is None else xs + noise[i, k], params)
         if k == 0 and push is not None:
             dw, dr = roll.push_velocity_change(0.0, xs[:, 1], push[i, 0], push[i, 1], params)
             xs = xs + np.column_stack([dw, np.zeros(i.size), dr])
-        nx, why = mismatched_step(xs, phi, phr, tau, params, mass[i], leg[i], lim[i])
-        reason[i], alive[i] = why, why == roll.OK
-        x[i] = nx
-        states[i, k + 1] = nx
-    return Rollout(states, alive, reason)
+        return mismatched_step(xs, phi, phr, tau, params, mass[i], leg[i], lim[i])
+
+    loop = closed_loop(x0, steps, step)
+    return Rollout(loop.states, loop.alive, loop.reason)
 
 
 def recovered(r: Rollout, x_star: float, spec: RollRobustnessSpec) -> np.ndarray:

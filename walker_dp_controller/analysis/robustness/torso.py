@@ -85,8 +85,8 @@ import numpy as np
 from walker_sim import perturbations as pert
 from walker_sim.models import torso
 from walker_sim.models.torso import TorsoParams
-from .core import Figures, Report, SpecBase, dash as _r, ge as _ge, inward as _inward, run_on_simulator, \
-    scan_thresholds
+from .core import Figures, Report, SpecBase, closed_loop, dash as _r, ge as _ge, inward as _inward, \
+    run_on_simulator, scan_thresholds
 
 P = TorsoParams()
 THRESHOLDS = ("push_forward", "push_backward", "noise", "torque")
@@ -271,32 +271,21 @@ def rollout(policies, owner, x0, n_steps: int, params: TorsoParams = P, push=Non
     """
     owner = np.asarray(owner, dtype=int).ravel()
     n = owner.size
-    x = np.array(x0, dtype=float).reshape(n, 3)
-    alive, reason, fell_at = np.ones(n, bool), np.zeros(n, np.int8), np.full(n, -1)
-    rates = np.full((n, n_steps + 1), np.nan)
-    rates[:, 0] = x[:, 0]
     tlim = None if torque_limit is None else np.broadcast_to(np.asarray(torque_limit, float), (n,))
     loose = _loose(params)
-    for k in range(n_steps):
-        i = np.nonzero(alive)[0]
-        if i.size == 0:
-            break
-        om, ps, nu = x[i].T
+
+    def step(k, i, x):
+        om, ps, nu = x.T
         obs = om if noise is None else np.clip(om + noise[i, k], 0.0, params.max_pitch_rate)
         phi, tau, psid = actions(policies, owner[i], obs, ps, None if tlim is None else tlim[i], params)
         if k == 0 and push is not None:
             J = np.broadcast_to(np.asarray(push, float), (n,))[i]
-            nxt, code = pushed_step(om, ps, nu, phi, tau, psid, J, push_phase, params)
-        else:
-            r = torso.step_map(om, ps, phi, tau, psid, loose, torso_rate=nu)
-            nxt = np.stack([r.next_pitch_rate, r.next_torso_angle, r.next_torso_rate], axis=1)
-            code = r.reason.astype(np.int8)
-        bad = code != 0
-        reason[i[bad]], fell_at[i[bad]], alive[i[bad]] = code[bad], k, False
-        nxt[bad] = np.nan
-        x[i] = nxt
-        rates[i, k + 1] = nxt[:, 0]
-    return Rollout(x, alive, reason, fell_at, rates)
+            return pushed_step(om, ps, nu, phi, tau, psid, J, push_phase, params)
+        r = torso.step_map(om, ps, phi, tau, psid, loose, torso_rate=nu)
+        return np.stack([r.next_pitch_rate, r.next_torso_angle, r.next_torso_rate], axis=1), r.reason
+
+    loop = closed_loop(np.reshape(x0, (n, 3)), n_steps, step)
+    return Rollout(np.array(loop.states[:, -1]), loop.alive, loop.reason, loop.fell_at, np.array(loop.states[..., 0]))
 
 
 def loop_equilibria(policies, params: TorsoParams = P, n_newton: int = 10):
