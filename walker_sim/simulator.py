@@ -629,14 +629,14 @@ _CLASSES = {cls.hooks_class: cls for cls in (Simulator, TorsoSimulator, RollSimu
 
 def simulator_class(body: str) -> type:
     """The simulator class of a registry body (a new walker's is made from its model's ``HOOKS``)."""
-    for w in walkers.WALKERS.values():
-        if w.body == body:
-            hooks = getattr(w.model_module(), w.hooks)
-            if hooks not in _CLASSES:
-                _CLASSES[hooks] = type(f"{body.title().replace('-', '')}Simulator", (Simulator,),
-                                       {"hooks_class": hooks, "__doc__": f"1 ms simulator of {hooks.title}."})
-            return _CLASSES[hooks]
-    raise ValueError(f"unknown model {body!r}; choose one of: {', '.join(walkers.bodies())}")
+    w = next((w for w in walkers.WALKERS.values() if w.body == body), None)
+    if w is None:
+        raise ValueError(f"unknown model {body!r}; choose one of: {', '.join(walkers.bodies())}")
+    hooks = getattr(w.model_module(), w.hooks)
+    if hooks not in _CLASSES:
+        _CLASSES[hooks] = type(f"{body.title().replace('-', '')}Simulator", (Simulator,),
+                               {"hooks_class": hooks, "__doc__": f"1 ms simulator of {hooks.title}."})
+    return _CLASSES[hooks]
 
 
 def simulator_for(body: str, params=None, **initial) -> Simulator:
