@@ -132,3 +132,11 @@ def test_the_simulator_imports_no_perturbations_and_no_controller():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
     assert simulator.check_push is __import__("walker_sim.perturbations", fromlist=["x"]).check_push
+
+
+def test_named_coordinates_read_and_write_the_state():
+    sim = RollSimulator(roll.RollParams(), 0.5, 0.1, -0.2)
+    assert (sim.theta, sim.phi, sim.omega, sim.rho) == sim.y == (0.0, 0.1, 0.5, -0.2)
+    sim.omega += 0.25
+    sim.rho = 0.3
+    assert sim.y == (0.0, 0.1, 0.75, 0.3)

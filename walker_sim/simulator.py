@@ -137,7 +137,11 @@ def _minus_omega(y):
 
 
 def _coordinate(i: int, name: str):
-    return property(lambda self: self.y[i], doc=f"{name}: entry {i} of the state y")
+    def set_(self, value):
+        y = list(self.y)
+        y[i] = float(value)
+        self.y = tuple(y)
+    return property(lambda self: self.y[i], set_, doc=f"{name}: entry {i} of the state y")
 
 
 # --- the core --------------------------------------------------------------------
