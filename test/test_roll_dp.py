@@ -154,3 +154,13 @@ def test_shipped_library_shows_the_papers_claims():
     g = ar.gain_vs_pitch_rate(pol, [0.4, 0.6, 1.2, 1.6])
     k = g["k_rate"]
     assert k[0] > k[1] > k[2] and k[2] >= k[3] - 1e-9  # Fig. 8: the gain rises below 1 rad/s
+
+
+@needs_shipped
+def test_cli_claims_without_the_recovery_set():
+    out = subprocess.run([sys.executable, "-m", "walker_dp_controller.cli", "claims", "--model", "roll",
+                          "--no-recovery"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    d = json.loads(out.stdout)
+    assert "recovery" not in d and d["fig7_plane_fit"]["r2"] > 0.9
+    assert d["alpha_sqrt"] == pytest.approx(d["alpha"]["candidates"]["sqrt(m*l*g/I)"]["alpha"])

@@ -77,25 +77,36 @@ def fig_return_maps(lib, path):
     return path
 
 
-def fig_schedule(run, path, title="Fig. 6: velocity switching, planar compass gait"):
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+def fig_schedule(run, path, title="Fig. 6: velocity switching, planar compass gait", dpi: int = 120):
+    """TOP pitch rate (actual, desired) and the commands of a closed-loop run, one panel each.
+
+    A torso run (one with a torso trace) gets a third panel: the torso
+    target and the actual torso angle (Figs. 9 and 11).
+    """
+    torso = getattr(run, "trace_torso", None) is not None
+    fig, axes = plt.subplots(3 if torso else 2, 1, figsize=(8, 8 if torso else 6), sharex=True)
+    a1, a2 = axes[:2]
     a1.step(run.top_time, run.desired_pitch_rate, "k--", where="post", label="desired")
     a1.plot(run.top_time, run.top_pitch_rate, "r-", marker=".", label="actual")
     a1.set_ylabel("TOP pitch rate (rad/s)")
-    a1.legend(loc="lower right")
-    a1.grid(alpha=0.3)
     a1.set_title(title)
     a2.step(run.top_time, run.step_angle, "r--", where="post", label="step angle (rad)")
     a2.step(run.top_time, run.ankle_torque, "b-", where="post", label="ankle torque (N m)")
-    a2.set_xlabel("time (s)")
     a2.set_ylabel("command")
-    a2.legend(loc="lower right")
-    a2.grid(alpha=0.3)
-    for t0, _t1, _v in run.segments[1:]:
-        for a in (a1, a2):
+    if torso:
+        axes[2].step(run.top_time, run.torso_target, "k--", where="post", label="desired torso angle")
+        axes[2].plot(run.trace_time, run.trace_torso, "r-", lw=1, label="actual torso angle")
+        axes[2].set_ylabel("torso angle (rad, + forward)")
+    axes[-1].set_xlabel("time (s)")
+    for a in axes:
+        a.legend(loc="lower right")
+        a.grid(alpha=0.3)
+        for t0, _t1, _v in run.segments[1:]:
             a.axvline(t0, color="0.7", lw=0.8)
+    if run.fell:
+        a1.text(0.02, 0.9, f"fell: {run.fall_reason}", transform=a1.transAxes, color="red")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
 

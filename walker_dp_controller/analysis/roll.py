@@ -78,6 +78,14 @@ def slice_at_pitch_rate(policy, pitch_rate: float, n: int = 41):
     return rolls, rates, policy.lookup(pts)["step_roll"].reshape(R.shape)
 
 
+def _linear_fit(X, y):
+    """Least-squares coefficients of y ~ X and the fit's R^2 (nan for a constant y)."""
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    res = y - X @ coef
+    ss_tot = np.sum((y - y.mean()) ** 2)
+    return coef, (float(1.0 - np.sum(res ** 2) / ss_tot) if ss_tot > 0 else float("nan"))
+
+
 def plane_fit(policy, pitch_rate: float):
     """Least-squares plane step_roll = k_roll roll + k_rate roll_rate + c on the grid nodes of the slice.
 
@@ -89,11 +97,7 @@ def plane_fit(policy, pitch_rate: float):
     R, RR = np.meshgrid(ax[1], ax[2], indexing="ij")
     pts = np.stack([np.full(R.size, pitch_rate), R.ravel(), RR.ravel()], axis=-1)
     y = policy.lookup(pts)["step_roll"]
-    X = np.column_stack([R.ravel(), RR.ravel(), np.ones(R.size)])
-    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-    res = y - X @ coef
-    ss_tot = np.sum((y - y.mean()) ** 2)
-    r2 = float(1.0 - np.sum(res ** 2) / ss_tot) if ss_tot > 0 else float("nan")
+    coef, r2 = _linear_fit(np.column_stack([R.ravel(), RR.ravel(), np.ones(R.size)]), y)
     return {"k_roll": float(coef[0]), "k_rate": float(coef[1]), "c": float(coef[2]), "r2": r2}
 
 
@@ -109,12 +113,9 @@ def gain_vs_pitch_rate(policy, pitch_rates=None):
     for w in ws:
         pts = np.stack([np.full(rates.size, w), np.zeros(rates.size), rates], axis=-1)
         y = policy.lookup(pts)["step_roll"]
-        X = np.column_stack([rates, np.ones(rates.size)])
-        coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-        res = y - X @ coef
-        ss = np.sum((y - y.mean()) ** 2)
+        coef, r2 = _linear_fit(np.column_stack([rates, np.ones(rates.size)]), y)
         ks.append(float(coef[0]))
-        r2s.append(float(1 - np.sum(res ** 2) / ss) if ss > 0 else float("nan"))
+        r2s.append(r2)
     return {"pitch_rate": [float(w) for w in ws], "k_rate": ks, "r2": r2s}
 
 

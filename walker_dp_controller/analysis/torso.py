@@ -18,36 +18,8 @@ import numpy as np  # noqa: E402
 
 from ..cli_support import load_library  # noqa: E402
 from ..closed_loop import format_settle_table, settle_table  # noqa: E402
+from .planar import fig_schedule  # noqa: E402
 from ..problems.torso import FIG9_HOLD, FIG9_SCHEDULE, FIG11_HOLD, FIG11_SCHEDULE, run_torso_schedule  # noqa: E402
-
-
-def fig_torso_schedule(run, path, title):
-    """Three panels: TOP pitch rate (actual, desired), step angle and torque, torso (desired, actual)."""
-    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    a1.step(run.top_time, run.desired_pitch_rate, "k--", where="post", label="desired")
-    a1.plot(run.top_time, run.top_pitch_rate, "r-", marker=".", label="actual")
-    a1.set_ylabel("TOP pitch rate (rad/s)")
-    a1.legend(loc="lower right")
-    a1.set_title(title)
-    a2.step(run.top_time, run.step_angle, "r--", where="post", label="step angle (rad)")
-    a2.step(run.top_time, run.ankle_torque, "b-", where="post", label="ankle torque (N m)")
-    a2.set_ylabel("command")
-    a2.legend(loc="lower right")
-    a3.step(run.top_time, run.torso_target, "k--", where="post", label="desired torso angle")
-    a3.plot(run.trace_time, run.trace_torso, "r-", lw=1, label="actual torso angle")
-    a3.set_ylabel("torso angle (rad, + forward)")
-    a3.set_xlabel("time (s)")
-    a3.legend(loc="lower right")
-    for a in (a1, a2, a3):
-        a.grid(alpha=0.3)
-        for t0, _t1, _v in run.segments[1:]:
-            a.axvline(t0, color="0.7", lw=0.8)
-    if run.fell:
-        a1.text(0.02, 0.9, f"fell: {run.fall_reason}", transform=a1.transAxes, color="red")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 def _eq_arrays(lib):
@@ -94,11 +66,11 @@ def torso_figures(lib_torso, lib_vertical, run9, run11, out_dir) -> list:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     return [
-        fig_torso_schedule(run9, out / "fig9_torso_velocity_switching.png",
-                           "Fig. 9: velocity switching, walker with torso"),
+        fig_schedule(run9, out / "fig9_torso_velocity_switching.png",
+                     "Fig. 9: velocity switching, walker with torso", dpi=110),
         fig_steady_commands(lib_torso, lib_vertical, out / "fig10_torso_steady_commands.png"),
-        fig_torso_schedule(run11, out / "fig11_torso_large_changes.png",
-                           "Fig. 11: large velocity changes, walker with torso"),
+        fig_schedule(run11, out / "fig11_torso_large_changes.png",
+                     "Fig. 11: large velocity changes, walker with torso", dpi=110),
     ]
 
 
