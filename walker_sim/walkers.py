@@ -94,7 +94,7 @@ WALKERS: dict[str, Walker] = {w.name: w for w in (
            _STATE_TORSO, ("step_angle", "ankle_torque", "torso_target"), "torso_vertical",
            "walker with a torso held vertical (Fig. 10's comparison)", ros=_ROS_TORSO),
     Walker("roll", "roll", "walker_sim.models.roll", "walker_dp_controller.problems.roll",
-           _STATE_ROLL, ("step_angle", "ankle_torque", "step_roll"), "roll",
+           _STATE_ROLL, ("step_angle", "step_roll", "ankle_torque"), "roll",
            "3D compass gait with roll (Section IV)", ros=_ROS_ROLL),
 )}
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
+from walker_sim import walkers
 from walker_sim.models import planar
 from ..closed_loop import Loop
 from ..dp import costs
@@ -29,8 +30,8 @@ from .base import PAPER_VELOCITIES, Problem, planar_row, step_json
 PAPER_PLANAR_EQUILIBRIA = (0.29, 0.43, 0.55, 0.75, 0.91, 1.05, 1.17, 1.27,
                            1.37, 1.51, 1.59, 1.65, 1.70, 1.74, 1.78)
 VELOCITIES = PAPER_VELOCITIES
-STATE_NAMES = ("pitch_rate",)
-ACTION_NAMES = ("step_angle", "ankle_torque")
+STATE_NAMES = walkers.get("planar").state_names      # the step-map contract, from the registry
+ACTION_NAMES = walkers.get("planar").action_names
 ANALYSIS = "walker_dp_controller.analysis.planar"
 
 

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from walker_sim import walkers
 from walker_sim.models import roll
 from walker_sim.models.roll import RollParams
 from ..closed_loop import run_tops
@@ -52,8 +53,8 @@ from .base import axis as _axis
 from .base import sym_axis as _sym_axis
 
 MODEL = "roll"
-STATE_NAMES = ("pitch_rate", "roll", "roll_rate")
-ACTION_NAMES = ("step_angle", "step_roll", "ankle_torque")
+STATE_NAMES = walkers.get("roll").state_names      # the step-map contract, from the registry
+ACTION_NAMES = walkers.get("roll").action_names
 ROLL_VELOCITIES = tuple(PAPER_VELOCITIES)
 VELOCITIES = ROLL_VELOCITIES
 ANALYSIS = "walker_dp_controller.analysis.roll"

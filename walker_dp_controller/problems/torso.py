@@ -39,8 +39,8 @@ EXTRA_VELOCITIES = (15.0, 20.0)
 TORSO_VELOCITIES = tuple(PAPER_VELOCITIES) + EXTRA_VELOCITIES
 VELOCITIES = TORSO_VELOCITIES
 
-STATE_NAMES = ("pitch_rate", "torso_angle")
-ACTION_NAMES = ("step_angle", "ankle_torque", "torso_target")
+STATE_NAMES = walkers.get("torso").state_names      # the step-map contract, from the registry
+ACTION_NAMES = walkers.get("torso").action_names
 VARIANTS = walkers.walkers_of_body("torso")          # ('torso', 'torso-vertical')
 ANALYSIS = "walker_dp_controller.analysis.torso"
 # The paper's Section V claims, for the report beside ours.
