@@ -241,8 +241,8 @@ def test_mcap_reader_validates_crcs_indexes_and_layout(sample):
         for k, ci in enumerate(summary.chunk_indexes):
             assert ci.compression == "zstd" and ci.message_index_length > 0
             # the first chunk holds the Schema and Channel records too (added while it was open)
-            assert ci.uncompressed_size <= 4096 + (sum(len(s.data) + 200 for s in summary.schemas.values())
-                                                   if k == 0 else 0)
+            definitions = sum(len(s.data) + 200 for s in summary.schemas.values())
+            assert ci.uncompressed_size <= 4096 + (definitions if k == 0 else 0)
         for s in summary.schemas.values():
             assert s.encoding == "ros2msg" and s.data.decode() == message_definition(s.name).text
         for ch in summary.channels.values():

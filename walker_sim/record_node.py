@@ -12,9 +12,10 @@ in a loop) and hands each subscription's batch to
 ``EventsExecutor`` is faster than the SingleThreadedExecutor, but on Jazzy it
 cannot deliver the message info that holds the two timestamps.)
 
-SIGINT and SIGTERM (``ros_common.init``: they only set a flag) stop the loop; the recorder then takes what is still
-queued, finalizes the bag (summary + ``metadata.yaml``) and prints a count per
-topic.  After SIGKILL, ``walker_record --recover BAG`` rebuilds the bag.
+SIGINT and SIGTERM (``ros_common.init``: they only set a flag) stop the loop;
+the recorder then takes what is still queued, finalizes the bag (summary +
+``metadata.yaml``) and prints a count per topic.  After SIGKILL,
+``walker_record --recover BAG`` rebuilds the bag.
 
 Usage::
 

@@ -134,7 +134,8 @@ class ReadReport:
         lines += ["lost: " + d.describe() for d in self.damage]
         lost = {t: n for t, n in self.lost_per_topic.items() if n}
         if lost:
-            src = "expected counts" if self.expected_per_topic is not None else "damaged chunks' indexes"
+            src = ("expected counts" if self.expected_per_topic is not None
+                   else "damaged chunks' indexes")
             lines.append(f"lost messages ({src}): "
                          + ", ".join(f"{t}: {n}" for t, n in sorted(lost.items())))
         if self.expected_per_topic is None and not self.complete:
@@ -300,7 +301,8 @@ class BagReader:
             try:
                 read_magic(ReadDataStream(f))
             except DAMAGE_ERRORS:
-                report.damage.append(Damage(0, size, "file", "not an MCAP file (bad or missing magic)"))
+                report.damage.append(Damage(0, size, "file",
+                                            "not an MCAP file (bad or missing magic)"))
                 return
             pos, limit = MAGIC_SIZE, self._read_summary(f, size, report)
             while pos is not None and pos < limit:

@@ -109,7 +109,8 @@ def recover_bag(bag, *, force: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZ
         report = reader.report
         report.messages -= skipped
         if not writer.counts and not reader.channels:
-            raise BagUnreadableError(f"nothing could be read from {mcap} (every file left as it was):\n"
+            raise BagUnreadableError(f"nothing could be read from {mcap} "
+                                     "(every file left as it was):\n"
                                      + report.describe())
         writer.custom_data["dp_walker.recovered_from"] = f"{mcap.name}.damaged"
     except BaseException:

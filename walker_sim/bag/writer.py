@@ -169,7 +169,8 @@ class BagWriter:
         qos = list(offered_qos_profiles) if offered_qos_profiles is not None else [qos_profile()]
         if d.type_name not in self._schemas:
             data = d.text.encode("utf-8")
-            self._schemas[d.type_name] = sid = self._mcap.register_schema(d.type_name, d.encoding, data)
+            sid = self._schemas[d.type_name] = self._mcap.register_schema(d.type_name, d.encoding,
+                                                                          data)
             self._chunk_bytes += record_size(Schema(id=sid, name=d.type_name, encoding=d.encoding,
                                                     data=data))
         meta = {"offered_qos_profiles": dump_qos_profiles(qos), "topic_type_hash": d.type_hash}
@@ -196,7 +197,8 @@ class BagWriter:
         if t is None:
             self._check_open()
             raise UnknownTopicError(f"topic {topic!r} was not added: call add_topic() first")
-        add, cid, limit, count, start, end = self._add, t.id, self.chunk_size, t.count, self._start, self._end
+        add, cid, limit, count = self._add, t.id, self.chunk_size, t.count
+        start, end = self._start, self._end
         try:
             for data, log, pub, seq in rows:
                 size = MESSAGE_OVERHEAD + len(data)
