@@ -9,6 +9,7 @@ from walker_dp_controller.dp.grid import Grid
 from walker_dp_controller.dp.solver import TransitionTable
 from walker_dp_controller.problems import base, get_problem
 from walker_dp_controller.problems.planar import PlanarProblem
+from walker_dp_controller.problems import module_of
 
 HOOKS = ("problem", "VELOCITIES", "STATE_NAMES", "ACTION_NAMES", "stepmap_json", "equilibrium_row",
          "format_equilibria", "ANALYSIS")
@@ -16,7 +17,7 @@ HOOKS = ("problem", "VELOCITIES", "STATE_NAMES", "ACTION_NAMES", "stepmap_json",
 
 @pytest.mark.parametrize("name", walkers.names())
 def test_every_walker_module_has_the_hooks(name):
-    mod = walkers.get(name).problem_module()
+    mod = module_of(name)
     for hook in HOOKS:
         assert hasattr(mod, hook), (name, hook)
     prob = get_problem(name)
@@ -30,7 +31,7 @@ def test_every_walker_module_has_the_hooks(name):
 
 @pytest.mark.parametrize("name", walkers.names())
 def test_stepmap_json_contract_for_every_walker(name):
-    mod = walkers.get(name).problem_module()
+    mod = module_of(name)
     state = {n: 0.0 for n in mod.STATE_NAMES} | {"pitch_rate": 1.0}
     action = {n: 0.0 for n in mod.ACTION_NAMES} | {"step_angle": 0.5, "ankle_torque": 0.3}
     out = mod.stepmap_json(state, action)
@@ -44,7 +45,7 @@ def test_unknown_names_are_refused():
     with pytest.raises(ValueError):
         get_problem("biped9000")
     with pytest.raises(ValueError):
-        walkers.get("torso").problem_module().problem("planar")
+        module_of("torso").problem("planar")
 
 
 def test_axes_never_step_past_their_bounds():
@@ -91,7 +92,7 @@ def test_the_roll_cost_adds_the_lateral_swing_of_equation_4():
 
 
 def test_closed_loop_hooks_come_from_the_registry():
-    assert closed_loop.loop_of("planar") is walkers.get("planar").problem_module().CLOSED_LOOP
+    assert closed_loop.loop_of("planar") is module_of("planar").CLOSED_LOOP
     assert closed_loop.loop_of("torso-vertical") is closed_loop.loop_of("torso")
     with pytest.raises(ValueError, match="not available"):
         closed_loop.loop_of("roll")

@@ -11,7 +11,7 @@ from walker_dp_controller.policy import PolicyLibrary
 from walker_sim import perturbations as pert
 from walker_sim.models import torso
 from walker_sim.models.torso import TorsoParams
-from walker_sim.torso_simulator import TorsoSimulator
+from walker_sim.simulator import TorsoSimulator
 
 QUICK = rt.TorsoRobustnessSpec.quick()
 P = TorsoParams()

@@ -101,7 +101,7 @@ def test_lateral_placement_catches_the_roll():
 
 
 def test_alpha_is_the_square_root():
-    from walker_dp_controller.roll_problem import alpha_check
+    from walker_dp_controller.analysis.roll import alpha_check
     assert P.alpha == pytest.approx(math.sqrt(9.81))
     chk = alpha_check(P)["candidates"]
     right, printed = chk["sqrt(m*l*g/I)"], chk["m*l*g/I (as printed)"]

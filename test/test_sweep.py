@@ -26,6 +26,7 @@ pytest.importorskip("distributed")
 
 from walker_dp_controller import sweep  # noqa: E402
 from walker_dp_controller.sweep import SweepError  # noqa: E402
+from walker_dp_controller.problems import module_of  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "sweeps" / "tiny.yaml"
@@ -142,7 +143,7 @@ def test_sweepable_models_come_from_the_walker_registry():
     # the model's settings are built from the walker's model and problem modules
     walker = walkers.get("planar")
     problem = sweep.get_model("planar").make(sweep.get_model("planar").defaults())
-    assert isinstance(problem, walker.problem_module().PlanarProblem)
+    assert isinstance(problem, module_of(walker.name).PlanarProblem)
     assert problem.params == walker.model_module().PlanarParams()
 
 
@@ -325,8 +326,8 @@ def test_sweep_report_figures_and_summary(baseline, tmp_path):
 
 
 def test_push_metric_from_the_robustness_tools(spec):
-    """Optional metric `push`: the largest hip push recovered (walker_dp_controller.robustness)."""
-    pytest.importorskip("walker_dp_controller.robustness")
+    """Optional metric `push`: the largest hip push recovered (walker_dp_controller.analysis.robustness)."""
+    import walker_dp_controller.analysis.robustness.planar  # noqa: F401  (the metric reads it)
     raw = yaml.safe_load(TINY.read_text())
     raw["metrics"] = ["equilibria", "settle", "energy", "falls", "push"]
     raw["axes"] = {"torque": [10.0]}

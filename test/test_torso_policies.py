@@ -13,6 +13,7 @@ from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import INDEX_NAME
 from walker_dp_controller.problems import torso as tp
 from walker_dp_controller.problems.base import PLANAR_KEYS
+from walker_dp_controller.problems import module_of
 from walker_dp_controller.problems.torso import (TORSO_VELOCITIES, TorsoGridSpec, clip_action,
                                                  run_torso_schedule)
 
@@ -108,7 +109,7 @@ def test_stepmap_json_contract():
 def test_models_are_listed_once():
     assert walkers.names() == ("planar", "torso", "torso-vertical", "roll")
     assert tp.VARIANTS == ("torso", "torso-vertical")
-    assert {walkers.get(m).problem_module() for m in tp.VARIANTS} == {tp}
+    assert {module_of(m) for m in tp.VARIANTS} == {tp}
 
 
 def test_closed_loop_from_standing_reaches_the_equilibrium_and_uses_the_torso(libs):

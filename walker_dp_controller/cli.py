@@ -68,7 +68,9 @@ def _walker(args):
 
 def _module(args):
     """The problem module of ``--model`` (the registry's per-walker hooks)."""
-    return _walker(args).problem_module()
+    from .problems import module_of
+    _walker(args)
+    return module_of(args.model)
 
 
 def _library(args):

@@ -79,8 +79,8 @@ def run_tops(sim, answer, keep_going, on_tick=None):
 
 def loop_of(model: str) -> Loop:
     """The closed-loop hooks of a registered walker (ValueError if it has none)."""
-    from walker_sim import walkers
-    loop = getattr(walkers.get(model).problem_module(), "CLOSED_LOOP", None)
+    from .problems import module_of
+    loop = getattr(module_of(model), "CLOSED_LOOP", None)
     if loop is None:
         raise ValueError(f"the velocity-schedule closed loop is not available for --model {model}")
     return loop

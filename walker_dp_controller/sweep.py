@@ -232,7 +232,8 @@ def _split(values: dict, settings: dict) -> dict:
 
 def _planar_make(walker, values: dict):
     from .dp.costs import CostWeights
-    problems = walker.problem_module()
+    from .problems import module_of
+    problems = module_of(walker.name)
     g = _split(values, PLANAR_SETTINGS)
     return problems.PlanarProblem(params=walker.model_module().PlanarParams(**g["params"]),
                                   grid=problems.PlanarGridSpec(**g["grid"]), weights=CostWeights(**g["weights"]))
@@ -245,8 +246,9 @@ def _planar_group(walker, values: dict):
 
 def _planar_defaults(walker) -> dict:
     from .dp.costs import CostWeights
+    from .problems import module_of
     objs = {"weights": CostWeights(), "params": walker.model_module().PlanarParams(),
-            "grid": walker.problem_module().PlanarGridSpec()}
+            "grid": module_of(walker.name).PlanarGridSpec()}
     return {s.name: getattr(objs[s.group], s.field) for s in PLANAR_SETTINGS.values()}
 
 
@@ -254,7 +256,7 @@ def _planar_design(problem, table, terms, v, options):
     """One DP solve as design.design_policy does, but a policy that falls walking
     from standing is kept and flagged (its equilibrium is nan) instead of raised."""
     from .dp.solver import solve
-    from .equilibrium import planar_equilibrium
+    from .problems.planar import planar_equilibrium
     from .policy import PolicyTable
     values, policy, iterations = solve(table, problem.cost(terms, v), options)
     acts = table.actions[policy]

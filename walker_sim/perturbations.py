@@ -9,7 +9,7 @@ forward only.
 Everything here is seeded and serialisable (``to_dict`` / ``from_dict``, JSON
 types only), so a perturbed run can be recorded and reproduced exactly.  The
 1 ms simulator (:class:`walker_sim.simulator.Simulator`) applies terrain and
-pushes; the caller (the sim node, or :mod:`walker_dp_controller.robustness`)
+pushes; the caller (the sim node, or :mod:`walker_dp_controller.analysis.robustness`)
 applies the mismatch to the simulator's parameters, adds the TOP noise to
 the state the controller sees, and saturates the commanded torque to the
 (scaled) actuator limit.  Derivations: ``docs/planar_model.md``, section

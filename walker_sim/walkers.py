@@ -11,9 +11,9 @@ designed by the DP for one simulated body.  Each entry binds
 * the names of the Poincare state and of the actions (the step-map contract);
 * ``policy_dir``: the shipped policy folder under ``policies/``.
 
-Modules are named by dotted path and imported on first use, so this module
-imports nothing above :mod:`walker_sim` (the simulator never loads a DP
-problem; the controller and the CLIs do).  Several walkers may share a body:
+Modules are named by dotted path and imported on first use.  The problem
+module is only *named* here: :func:`walker_dp_controller.problems.module_of`
+imports it, so nothing in :mod:`walker_sim` imports the controller package.  Several walkers may share a body:
 ``torso-vertical`` is the ``torso`` body with the torso target held at 0.
 
 Adding a walker is a model file, a problem file and one :class:`Walker` line
@@ -72,10 +72,6 @@ class Walker:
     def model_module(self) -> ModuleType:
         """The model module (params, dynamics, step map, simulator hooks)."""
         return importlib.import_module(self.model)
-
-    def problem_module(self) -> ModuleType:
-        """The DP problem module (imported on first use)."""
-        return importlib.import_module(self.problem)
 
 
 _STATE_PLANAR = ("pitch_rate",)

@@ -13,8 +13,9 @@ from .planar import PAPER_PLANAR_EQUILIBRIA, PlanarGridSpec, PlanarProblem
 
 def module_of(model: str):
     """The problem module of a registered walker name."""
+    import importlib
     from walker_sim import walkers
-    return walkers.get(model).problem_module()
+    return importlib.import_module(walkers.get(model).problem)
 
 
 def get_problem(model: str, **kwargs):

@@ -186,7 +186,6 @@ def problem(name: str = "torso", **kwargs) -> TorsoProblem:
     return TorsoProblem(vertical=(name == "torso-vertical"), **kwargs)
 
 
-get_torso_problem = problem
 
 
 # --- closed-loop return map and equilibrium -----------------------------------

@@ -279,7 +279,7 @@ def push_outcome(law, x_star: float, impulse: float, lateral: float, spec: RollR
 
 def simulate_push(law, x_star: float, impulse: float, lateral: float, steps: int, params: RollParams = P):
     """The push at the first TOP on the 1 ms RollSimulator: (TOP states (steps + 1, 3), fall reason or '')."""
-    from walker_sim.roll_simulator import RollSimulator
+    from walker_sim.simulator import RollSimulator
     sim = RollSimulator(params, x_star, 0.0, 0.0)
 
     def answer():

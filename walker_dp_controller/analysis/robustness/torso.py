@@ -10,7 +10,7 @@ with :func:`walker_sim.models.torso.step_map`.  The DP
 (:mod:`walker_dp_controller.problems.torso`) drops the torso rate at TOP: its
 tables, and the equilibrium stored in each policy, come from the step map
 with the torso at rest at TOP.  Here the rate the step map returns is carried
-into the next step, as the 1 ms :class:`walker_sim.torso_simulator.TorsoSimulator`
+into the next step, as the 1 ms :class:`walker_sim.simulator.TorsoSimulator`
 does, so ``x*`` is the fixed point of *that* loop (Newton from the stored
 one; both are in the report).  A TOP pitch rate above max_pitch_rate (3
 rad/s: the stance foot lifts off) is a fall (``too_fast``) in the step map
@@ -22,7 +22,7 @@ the stance angle half-way from TOP to its touchdown angle phi/2, i.e.
 theta = phi/4), so the action answering that TOP is already committed and
 the controller first reacts at the next TOP.  The step map has no push
 inside a step, so the pushed step is integrated on the 1 ms
-:class:`walker_sim.torso_simulator.TorsoSimulator` (``schedule_push(J,
+:class:`walker_sim.simulator.TorsoSimulator` (``schedule_push(J,
 at_phase=push_phase)``, ``run_to_top``; :func:`pushed_step`), which decides
 its outcome (a fall event, or no TOP within ``max_step_time``, is a fall);
 the remaining N - 1 steps are the vectorised step-map loop, batched over all
@@ -196,7 +196,7 @@ def pushed_step(omega, psi, nu, phi, tau, psid, impulse, push_phase: float = 0.5
 
     The push acts at phase ``push_phase`` of the step (the stance angle
     ``push_phase * phi / 2``).  ``push_phase > 0``: each pushed row is one
-    step of the 1 ms :class:`~walker_sim.torso_simulator.TorsoSimulator`
+    step of the 1 ms :class:`~walker_sim.simulator.TorsoSimulator`
     (``schedule_push(J, at_phase=push_phase)``, ``run_to_top``), which
     decides the outcome (a fall event is its reason, no TOP within
     ``max_step_time`` is ``no_top``).  ``push_phase == 0``: the push at the
@@ -222,7 +222,7 @@ def pushed_step(omega, psi, nu, phi, tau, psid, impulse, push_phase: float = 0.5
         c[om[vec] > params.max_pitch_rate] = torso.TOO_FAST    # pushed beyond the TOP range at TOP: lift-off
         code[vec] = c
     if sim_rows.size:
-        from walker_sim.torso_simulator import TorsoSimulator
+        from walker_sim.simulator import TorsoSimulator
         for i in sim_rows:
             sim = TorsoSimulator(loose, om[i], ps[i], nu[i])
             sim.set_action(phi[i], tau[i], psid[i])
@@ -242,7 +242,7 @@ def rate_after_push(policy, x0, impulse: float, push_phase: float = 0.5, params:
     The 1 ms simulator's state at the push instant (for ``push_phase == 0``:
     theta = 0 and x0's rate plus ``push_velocity_change``).
     """
-    from walker_sim.torso_simulator import TorsoSimulator
+    from walker_sim.simulator import TorsoSimulator
 
     class Probe(TorsoSimulator):
         kick = (math.nan, math.nan)
@@ -494,7 +494,7 @@ def simulate_push(policy, x0, impulse: float, n_steps: int, params: TorsoParams 
     without a TOP within ``max_step_time`` is ``no_top``.
     Returns (TOP states (k, 2), fall reason or '').
     """
-    from walker_sim.torso_simulator import TorsoSimulator
+    from walker_sim.simulator import TorsoSimulator
     sim = TorsoSimulator(_loose(params), float(x0[0]), float(x0[1]), float(x0[2]))
     tops = [(float(x0[0]), float(x0[1]))]
 
