@@ -11,7 +11,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_LOG_DIR ?= $(CURDIR)/log/ros
 export MPLBACKEND := Agg
 
-.PHONY: venv test demo bench soak policies figures robustness sweep clean
+.PHONY: venv test demo bench bench-compare soak policies figures robustness sweep clean
 
 venv: $(STAMP)
 
@@ -31,6 +31,11 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py
+
+# the benchmarks of this tree beside those of revision BASE, run alternately in one run
+BASE ?= HEAD
+bench-compare: $(STAMP)
+	$(PY) benchmarks/compare_revisions.py --base $(BASE)
 
 # 30 minutes of recorded lockstep walking with random speed commands (not part of bench)
 soak: $(STAMP)
