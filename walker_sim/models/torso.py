@@ -73,6 +73,7 @@ from . import planar
 from .hermite import _hermite, _hermite_cross
 from .hooks import HipState, SimulatorHooks, level_guard
 from .planar import FELL_BACK, INVALID, NO_TOP, OK, TOO_FAST  # noqa: F401  (re-exported)
+from .planar import forward_speed, touchdown_guard  # noqa: F401  (the same geometry)
 
 TORSO_FELL = 5     # the torso reached the horizontal (|psi| >= pi/2): it fell over the hip
 REASONS = planar.REASONS + ("torso_fell",)
@@ -172,11 +173,7 @@ def stance_accel(st, ct, sp, cp, psi, omega, nu, tau, psi_d, p: TorsoParams):
     S = st * cp - ct * sp
     C = ct * cp + st * sp
     u = p.torso_kp * (psi_d - psi) - p.torso_kd * nu
-    return _accel_core(S, C, st, sp, u, omega, nu, tau, p)
-
-
-def _accel_core(S, C, st, sp, u, omega, nu, tau, p: TorsoParams):
-    """Solve the 2x2 mass-matrix system for (theta'', psi'') given the hip torque u."""
+    # the 2x2 mass-matrix system solved for (theta'', psi'')
     l, r = p.leg_length, p.torso_length
     mh, mt, M, g = p.hip_mass, p.torso_mass, p.total_mass, p.gravity
     mS = (mt * l * r) * S
@@ -196,11 +193,6 @@ def stance_acceleration(theta, psi, omega, nu, tau, torso_target, p: TorsoParams
     psi = np.asarray(psi, dtype=float)
     return stance_accel(np.sin(theta), np.cos(theta), np.sin(psi), np.cos(psi), psi,
                   np.asarray(omega, dtype=float), np.asarray(nu, dtype=float), tau, torso_target, p)
-
-
-def touchdown_guard(theta, step_angle):
-    """Zero when the swing foot reaches the ground: theta - phi/2."""
-    return theta - 0.5 * step_angle
 
 
 def impact(theta, omega, psi, nu, step_angle, p: TorsoParams = TorsoParams()):
@@ -269,24 +261,7 @@ def positions(theta, psi, foot_x=0.0, p: TorsoParams = TorsoParams()):
     return (hx, hz), (hx + p.torso_length * np.sin(psi), hz + p.torso_length * np.cos(psi))
 
 
-def swing_hip_angle(theta):
-    """Mirror swing (as for the planar walker): 2 theta, phi at touchdown, 0 at TOP."""
-    return 2.0 * theta
-
-
 # --- vectorised 1 ms RK4 -------------------------------------------------------
-
-def _rot(s, c, d):
-    """sin and cos of (a + d) from those of a, for a small increment d (|d| < 0.05).
-
-    Series to d^5: the error is below 1e-11 for |d| < 0.02 (a 1 ms stage
-    moves the angles by far less), and it replaces two trig calls per stage.
-    """
-    d2 = d * d
-    sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
-    cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0))
-    return s * cd + c * sd, c * cd - s * sd
-
 
 class _Traj:
     """Structure of arrays for a batch of trajectories being integrated."""
@@ -308,73 +283,47 @@ class _Traj:
             setattr(self, name, getattr(self, name)[keep])
 
 
-def _rk4_alloc(tr: _Traj, h, p: TorsoParams):
-    """One classic RK4 step of length h for every trajectory: returns the new _Traj.
-
-    k1 is the acceleration stored with the state (the previous step's end
-    evaluation), so each step costs three stage evaluations plus one at the
-    new state, which is also the end derivative used for Hermite crossings.
-    """
-    th, ps, om, nu = tr.th, tr.ps, tr.om, tr.nu
-    hh = 0.5 * h
-    # stage 2
-    om2 = om + hh * tr.ath
-    nu2 = nu + hh * tr.aps
-    st, ct = _rot(tr.st, tr.ct, hh * om)
-    sp, cp = _rot(tr.sp, tr.cp, hh * nu)
-    a2t, a2p = stance_accel(st, ct, sp, cp, ps + hh * nu, om2, nu2, tr.tau, tr.psd, p)
-    # stage 3
-    om3 = om + hh * a2t
-    nu3 = nu + hh * a2p
-    st, ct = _rot(tr.st, tr.ct, hh * om2)
-    sp, cp = _rot(tr.sp, tr.cp, hh * nu2)
-    a3t, a3p = stance_accel(st, ct, sp, cp, ps + hh * nu2, om3, nu3, tr.tau, tr.psd, p)
-    # stage 4
-    om4 = om + h * a3t
-    nu4 = nu + h * a3p
-    st, ct = _rot(tr.st, tr.ct, h * om3)
-    sp, cp = _rot(tr.sp, tr.cp, h * nu3)
-    a4t, a4p = stance_accel(st, ct, sp, cp, ps + h * nu3, om4, nu4, tr.tau, tr.psd, p)
-    h6 = h / 6.0
-    new = _Traj.__new__(_Traj)
-    new.th = th + h6 * (om + 2.0 * (om2 + om3) + om4)
-    new.ps = ps + h6 * (nu + 2.0 * (nu2 + nu3) + nu4)
-    new.om = om + h6 * (tr.ath + 2.0 * (a2t + a3t) + a4t)
-    new.nu = nu + h6 * (tr.aps + 2.0 * (a2p + a3p) + a4p)
-    new.tau, new.psd = tr.tau, tr.psd
-    new.refresh(p)
-    return new
-
-
-
 _mul, _add, _sub = np.multiply, np.add, np.subtract
 
 
 class _Kernel:
-    """The RK4 step of :func:`_rk4_alloc` with every operation written into preallocated buffers.
+    """One classic RK4 step of length h for every trajectory, written into preallocated buffers.
 
+    k1 is the acceleration stored with the state (the previous step's end
+    evaluation), so each step costs three stage evaluations plus one at the
+    new state, which is also the end derivative used for Hermite crossings.
+    The sines and cosines of a stage come from those at the start by the
+    series of ``_rot`` (error below 1e-11 for the increments of a 1 ms stage).
     numpy allocates a fresh array for each temporary of an expression; the
     hot loop uses ``out=`` and views of fixed buffers instead (measured 10-15 %
-    less CPU time on 10^5-element batches; the same operations up to constant
-    folding, so results agree to rounding).  Two sets of state buffers
-    alternate between steps, so a step never overwrites its input.
+    less CPU time on 10^5-element batches than the same step written as
+    expressions).  Two sets of state buffers alternate between steps, so a
+    step never overwrites its input.
     """
 
     def __init__(self, capacity: int, dtype, p: TorsoParams):
-        self.capacity = capacity
         self.dtype = dtype
         self.work = [np.empty(capacity, dtype) for _ in range(30)]
         self.state = [[np.empty(capacity, dtype) for _ in range(10)] for _ in range(2)]
         self.flip = 0
-        if p.degenerate:  # the allocating path handles the torso-less limit
-            self.c = None
-            return
         l, r = p.leg_length, p.torso_length
+        self.degenerate = p.degenerate
+        if p.degenerate:  # the operations of stance_accel's torso-less limit
+            M = p.total_mass
+            self.c = (M * p.gravity * l, M * l * l, p.torso_kp / p.torso_kd if p.torso_kd > 0 else 0.0)
+            return
         mh, mt, M, g = p.hip_mass, p.torso_mass, p.total_mass, p.gravity
         self.c = (mt * l * r, M * g * l, mt * g * r, mh, mt, l / r, 1.0 / (l * l), M * l, mt * r,
                   1.0 / (mt * l * r * r), p.torso_kp, p.torso_kd)
 
     def _accel(self, st, ct, sp, cp, ps, om, nu, tau, ppd, at, ap, n):
+        if self.degenerate:
+            Mgl, Ml2, k = self.c
+            _mul(st, Mgl, out=at)
+            _add(tau, at, out=at)
+            np.divide(at, Ml2, out=at)
+            _mul(nu, -k, out=ap)
+            return
         mlr, Mgl, mtgr, mh, mt, lr, il2, Ml, mtr, ipsi, kp, kd = self.c
         S, C, u, t1, t2, b1, b2, inv = (x[:n] for x in self.work[22:30])
         _mul(st, cp, out=S); _mul(ct, sp, out=t1); _sub(S, t1, out=S)
@@ -435,13 +384,6 @@ class _Kernel:
         return new
 
 
-def _rk4(tr: _Traj, h, p: TorsoParams, kernel: "_Kernel" = None):
-    """One RK4 step for every trajectory (in-place kernel when one is given)."""
-    if kernel is None or p.degenerate or tr.th.size > kernel.capacity:
-        return _rk4_alloc(tr, h, p)
-    return kernel.step(tr, h, p)
-
-
 def _at(a: _Traj, b: _Traj, idx, s, h):
     """(omega, psi, nu) at fraction s of the step a -> b for the trajectories ``idx``."""
     om = _hermite(a.om[idx], a.ath[idx], b.om[idx], b.ath[idx], s, h)
@@ -481,7 +423,7 @@ def _phase1(w0, psi0, nu0, tau, psid, gstart, gend, targets, p, dtype):
     for n in range(n_steps):
         if rows.size == 0:
             break
-        new = _rk4(tr, h, p, kernel)
+        new = kernel.step(tr, h, p)
         # touchdown crossings (one step may cross several requested angles)
         pending = np.ones(rows.size, dtype=bool)
         while True:
@@ -563,7 +505,7 @@ def _phase2(omega, psi, nu, tau, psid, half_phi, t_left, p, dtype, pool: int = 2
             kstep = np.concatenate([kstep, np.zeros(add.size, dtype=np.int32)])
         if rows.size == 0:
             break
-        new = _rk4(tr, h, p, kernel)
+        new = kernel.step(tr, h, p)
         kstep += 1
         top = new.th >= 0
         fail = np.zeros(rows.size, dtype=np.int8)
@@ -703,11 +645,6 @@ def step_map(pitch_rate, torso_angle, step_angle, ankle_torque, torso_target,
             o[iv] = r[back]
         reason[iv] = res[4][back]
     return TorsoStepResult(*(o.reshape(shape) for o in out), reason.reshape(shape))
-
-
-def forward_speed(step_angle, step_time, p: TorsoParams = TorsoParams()):
-    """Mean forward hip speed over a step, m/s: step length 2 l sin(phi/2) over T."""
-    return 2.0 * p.leg_length * np.sin(0.5 * np.asarray(step_angle)) / np.asarray(step_time)
 
 
 # --- the 1 ms simulator's hooks -------------------------------------------------
