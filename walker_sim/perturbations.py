@@ -377,11 +377,6 @@ class Perturbations:
 
 # --- the perturbed step map (the terrain geometry is the planar model's) --------
 
-def push_rate_change(impulse, theta, mass=1.0, leg_length=1.0):
-    """Change of the stance pitch rate (rad/s) from a horizontal impulse (N s) at stance angle theta."""
-    return np.asarray(impulse) * np.cos(theta) / (np.asarray(mass) * np.asarray(leg_length))
-
-
 class PerturbedStep(NamedTuple):
     next_pitch_rate: np.ndarray  # rad/s at the next TOP (nan where failed)
     reason: np.ndarray           # int8, codes of :data:`REASONS`

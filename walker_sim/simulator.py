@@ -50,9 +50,7 @@ from dataclasses import dataclass
 
 from . import walkers
 from .models import planar, roll, torso
-from .models.hooks import HipState, SimulatorHooks, Touchdown  # noqa: F401  (re-exported)
-from .models.roll import RollHipState  # noqa: F401  (re-exported)
-from .models.torso import TorsoHipState  # noqa: F401  (re-exported)
+from .models.hooks import HipState, SimulatorHooks, Touchdown, _minus_omega
 
 TICK_NS = 1_000_000  # 1 ms in nanoseconds
 STAND_LIMIT = 0.6    # rad: |theta| beyond this while standing is a fall ('lost_balance')
@@ -130,10 +128,6 @@ def crossing(acc, y0, y1, h, guard, rate):
 
 def _behind(y):     # the TOP guard: -theta reaches 0 (theta = 0) from phase 2
     return -y[0]
-
-
-def _minus_omega(y):
-    return -y[2]
 
 
 def _coordinate(i: int, name: str):

@@ -159,11 +159,6 @@ def energy(theta, omega, tau=0.0, p: PlanarParams = PlanarParams()):
             + p.mass * p.gravity * p.leg_length * np.cos(theta) - tau * theta)
 
 
-def hip_position(theta, foot_x, p: PlanarParams = PlanarParams()):
-    """Hip (x forward, z up) in metres for a stance foot at ``foot_x``."""
-    return foot_x + p.leg_length * np.sin(theta), p.leg_length * np.cos(theta)
-
-
 def swing_hip_angle(theta):
     """Hip pitch angle of the (massless) swing leg relative to the stance leg.
 

@@ -81,6 +81,7 @@ from . import planar
 from .hermite import _hermite, _hermite_cross
 from .hooks import HipState, SimulatorHooks, Touchdown
 from .planar import FELL_BACK, INVALID, NO_TOP, OK, TOO_FAST  # noqa: F401  (re-exported)
+from .planar import forward_speed  # noqa: F401  (2 l sin(phi/2) / T, the cost's estimate)
 
 FELL_SIDEWAYS = 5  # |roll| >= params.fall_roll at touchdown or at TOP, or >= RUNAWAY_ROLL at any
 #                    time: the hip fell sideways (checked at the events, so that the step map and
@@ -130,13 +131,6 @@ class RollParams:
         stable one gives the no-effort direction (see ``docs/roll_model.md``).
         """
         return math.sqrt(self.mass * self.gravity * self.leg_length / self.inertia)
-
-    def planar(self) -> planar.PlanarParams:
-        """The planar walker with the same mass, leg and ranges (the zero-roll limit)."""
-        return planar.PlanarParams(mass=self.mass, leg_length=self.leg_length, gravity=self.gravity,
-                                   dt=self.dt, max_pitch_rate=self.max_pitch_rate,
-                                   max_step_angle=self.max_step_angle,
-                                   max_ankle_torque=self.max_ankle_torque)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -651,11 +645,6 @@ def mirror(roll, roll_rate, step_roll=None):
     if step_roll is None:
         return -np.asarray(roll), -np.asarray(roll_rate)
     return -np.asarray(roll), -np.asarray(roll_rate), -np.asarray(step_roll)
-
-
-def forward_speed(step_angle, step_time, p: RollParams = RollParams()):
-    """Mean forward speed over a step, m/s: 2 l sin(phi/2) / T (the cost's estimate)."""
-    return 2.0 * p.leg_length * np.sin(0.5 * np.asarray(step_angle)) / np.asarray(step_time)
 
 
 # --- the 1 ms simulator's hooks -------------------------------------------------
