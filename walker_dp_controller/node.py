@@ -20,9 +20,9 @@ from __future__ import annotations
 import math
 import sys
 import time
+from functools import partial
 
 from geometry_msgs.msg import Twist
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
@@ -31,7 +31,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 from walker_sim import ros_msgs as wire
 from walker_sim import walkers
-from walker_sim.ros_common import qos_profile, run_node, subscribed_to_all
+from walker_sim.ros_common import declare, qos_profile, run_node, subscribed_to_all
 from walker_sim.simulator import simulator_class
 
 from .control_laws import CONTROLLER_TYPES, SPEED_MODES, LawFactory
@@ -53,46 +53,32 @@ class DpControllerNode(Node):
     def __init__(self, library: PolicyLibrary | None = None, *,
                  node_name: str = "walker_dp_controller", **kwargs):
         super().__init__(node_name, **kwargs)
-        self.declare_parameter("model", "planar", ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="policy set: planar, torso (torso angle used), torso-vertical (torso "
-                        "held vertical; both drive walker_sim model:=torso) or roll (3D, with roll)",
-            additional_constraints="one of: " + ", ".join(walkers.names())))
-        self.declare_parameter("policy_dir", "", ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="directory with index.json and the policy files; "
-                        "empty = the shipped policies of the model"))
-        self.declare_parameter("initial_speed", 1.0, ParameterDescriptor(
-            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
-            description="m/s forward speed whose policy is active until the first cmd_vel "
-                        "(nearest equilibrium speed; clamped to the library's range)",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0, step=0.0)]))
-        self.declare_parameter("controller_type", "dp", ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="dp = the DP tables; gain_scheduled = linear laws fitted to them around each "
-                        "equilibrium; lqr = LQR on the linearised return map",
-            additional_constraints="one of: " + ", ".join(CONTROLLER_TYPES)))
-        self.declare_parameter("speed_mode", "nearest", ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="nearest = the policy whose equilibrium speed is closest; blend = mix the "
-                        "two bracketing policies to track any speed in range (dp only)",
-            additional_constraints="one of: " + ", ".join(SPEED_MODES)))
-        self.declare_parameter("stand_policy_dir", "", ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="directory of the 1 ms standing law (cmd_vel 0 = stop and stand); "
-                        "empty = the shipped policies/planar_stand"))
-        self.declare_parameter("wait_for_subscribers", 0, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, read_only=True,
-            description="publish nothing (TOPs wait) until this many other nodes each subscribe "
-                        "to both step_command and active_policy (a recorder, a monitor), so that "
-                        "they get every command",
-            integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
-        self.model = self.get_parameter("model").value
+        param = partial(declare, self, read_only=True)     # every parameter is structural
+        self.model = param("model", "planar", "policy set: planar, torso (torso angle used), "
+                           "torso-vertical (torso held vertical; both drive walker_sim "
+                           "model:=torso) or roll (3D, with roll)", choices=walkers.names())
+        policy_dir = param("policy_dir", "", "directory with index.json and the policy files; "
+                           "empty = the shipped policies of the model")
+        initial_speed = param("initial_speed", 1.0, "m/s forward speed whose policy is active "
+                              "until the first cmd_vel (nearest equilibrium speed; clamped to the "
+                              "library's range)", 0.0, 10.0)
+        kind = param("controller_type", "dp", "dp = the DP tables; gain_scheduled = linear laws "
+                     "fitted to them around each equilibrium; lqr = LQR on the linearised return "
+                     "map", choices=CONTROLLER_TYPES)
+        mode = param("speed_mode", "nearest", "nearest = the policy whose equilibrium speed is "
+                     "closest; blend = mix the two bracketing policies to track any speed in range "
+                     "(dp only)", choices=SPEED_MODES)
+        stand_dir = param("stand_policy_dir", "", "directory of the 1 ms standing law (cmd_vel 0 "
+                          "= stop and stand); empty = the shipped policies/planar_stand")
+        self._wait_for = param("wait_for_subscribers", 0, "publish nothing (TOPs wait) until this "
+                               "many other nodes each subscribe to both step_command and "
+                               "active_policy (a recorder, a monitor), so that they get every "
+                               "command", 0, 100)
         if self.model not in walkers.WALKERS:
             raise ConfigError(f"model {self.model!r} is not supported; "
                               f"available: {', '.join(walkers.names())}")
         if library is None:
-            policy_dir = self.get_parameter("policy_dir").value or str(default_policy_dir(self.model))
+            policy_dir = policy_dir or str(default_policy_dir(self.model))
             library = PolicyLibrary.load(policy_dir)
             self.get_logger().info(f"loaded {len(library.policies)} {library.model} policies from "
                                    f"{policy_dir}; speeds {library.speed_range[0]:.3f}.."
@@ -103,8 +89,6 @@ class DpControllerNode(Node):
         self._state_names = tuple(library.policies[0].state_names)
         # the planar walker's extras: stopping and standing, the linear laws, the speed blend
         planar = simulator_class(walkers.body_of(self.model)).hooks_class.can_stand
-        kind = self.get_parameter("controller_type").value
-        mode = self.get_parameter("speed_mode").value
         if not planar and (kind, mode) != ("dp", "nearest"):
             raise ConfigError(f"model {self.model!r} runs controller_type dp with speed_mode nearest; "
                               f"{PLANAR_ONLY} are for the planar walker only")
@@ -116,8 +100,7 @@ class DpControllerNode(Node):
         self._stand = None               # the standing law: planar only
         if planar:
             from .standing import load_standing_law
-            stand_dir = self.get_parameter("stand_policy_dir").value or None
-            self._stand = load_standing_law(stand_dir)   # PolicyFileError: refused at start
+            self._stand = load_standing_law(stand_dir or None)   # PolicyFileError: refused at start
         self.modes = ModeMachine(can_stand=self._stand is not None)
         self._pub_cmd = self.create_publisher(JointState, "step_command", qos_profile("step_command"))
         if self._stand is not None:
@@ -137,9 +120,8 @@ class DpControllerNode(Node):
         self._index = -1
         self._policy = None
         self._commanded = None
-        self._wait_for = self.get_parameter("wait_for_subscribers").value
         self._open = self._wait_for == 0
-        self._switch(float(self.get_parameter("initial_speed").value))
+        self._switch(float(initial_speed))
         if not self._open:
             self._gate_timer = self.create_timer(0.02, self._check_gate)
 

@@ -1,5 +1,6 @@
-"""ROS helpers every walker node shares: the topics' QoS, the start gate's
-subscriber check, the SIGINT/SIGTERM flag and the spin-until-shutdown ``main``.
+"""ROS helpers every walker node shares: the topics' QoS, parameter declaration,
+the start gate's subscriber check, the SIGINT/SIGTERM flag and the
+spin-until-shutdown ``main``.
 
 It sits below both packages (``walker_sim`` and ``walker_dp_controller`` import
 it; it imports neither), so that no simulator module depends on the controller.
@@ -19,6 +20,7 @@ import sys
 import threading
 
 import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -39,6 +41,31 @@ def qos_profile(topic: str, depth: int | None = None) -> QoSProfile:
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
                       else DurabilityPolicy.VOLATILE)
+
+
+_PARAMETER_TYPE = {str: ParameterType.PARAMETER_STRING, int: ParameterType.PARAMETER_INTEGER,
+                   float: ParameterType.PARAMETER_DOUBLE}
+
+
+def declare(node: Node, name: str, default, description: str, lo=None, hi=None, *,
+            read_only: bool = False, choices=None):
+    """Declare parameter ``name`` with its descriptor and return its value.
+
+    The type is ``default``'s (str, int or float); ``lo`` and ``hi`` bound a
+    number (an integer range of step 1, a floating-point range of step 0),
+    ``choices`` are the allowed strings, stated as ``one of: ...``.  rclpy
+    enforces the type, the range and ``read_only``.
+    """
+    desc = ParameterDescriptor(type=_PARAMETER_TYPE[type(default)], description=description,
+                               read_only=read_only)
+    if choices is not None:
+        desc.additional_constraints = "one of: " + ", ".join(choices)
+    if isinstance(default, int) and lo is not None:
+        desc.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
+    elif lo is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
+                                                        step=0.0)]
+    return node.declare_parameter(name, default, desc).value
 
 
 def subscribed_to_all(node: Node, publishers) -> list:
@@ -63,12 +90,10 @@ def subscribed_to_all(node: Node, publishers) -> list:
     return [ns.rstrip("/") + "/" + name for ns, name in sorted(common)]
 
 
-class ShutdownFlag:
+class ShutdownFlag(threading.Event):
     """Set by SIGINT/SIGTERM once :meth:`install` ran; only a flag, checked between slices."""
 
-    def __init__(self):
-        self._event = threading.Event()
-        self.signum: int | None = None     # the signal that set it, if one did
+    signum: int | None = None     # the signal that set it, if one did
 
     def install(self, signums=(signal.SIGINT, signal.SIGTERM)) -> "ShutdownFlag":
         """Make each of ``signums`` set this flag (main thread only); returns self."""
@@ -78,16 +103,7 @@ class ShutdownFlag:
 
     def _on_signal(self, signum, _frame) -> None:
         self.signum = signum
-        self._event.set()
-
-    def set(self) -> None:
-        self._event.set()
-
-    def is_set(self) -> bool:
-        return self._event.is_set()
-
-    def wait(self, timeout: float | None = None) -> bool:
-        return self._event.wait(timeout)
+        self.set()
 
 
 def init(args=None) -> ShutdownFlag:

@@ -34,11 +34,11 @@ import sys
 import math
 import threading
 import time
+from functools import partial
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Vector3Stamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
@@ -50,7 +50,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from . import perturbations as pert
 from . import ros_msgs, walkers
-from .ros_common import qos_profile, run_node, subscribed_to_all
+from .ros_common import declare, qos_profile, run_node, subscribed_to_all
 from .sim_schedule import LEVEL, STALE, Pacer, StartGate, TopAnswers, markers_for, status_message
 from .simulator import TICK_NS, Simulator, simulator_class, simulator_for
 from .standing_table import TorqueTable
@@ -68,24 +68,15 @@ class ConfigError(Exception):
     """A parameter value the node cannot start with; the text says which and why."""
 
 
-def _double(description, default, lo, hi, read_only=False):
-    return default, ParameterDescriptor(
-        type=ParameterType.PARAMETER_DOUBLE, description=description, read_only=read_only,
-        floating_point_range=[FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)])
-
-
 class SimNode(Node):
     """The walker simulator node; ``start()`` runs the loop thread, ``stop()`` ends it."""
 
     def __init__(self, simulator: Simulator | None = None, *, node_name: str = "walker_sim",
                  wall_clock=time.monotonic_ns, **kwargs):
         super().__init__(node_name, **kwargs)
-        self.declare_parameter("model", "planar", ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="walker model to simulate: planar (compass gait), torso (with a torso) "
-                        "or roll (3D compass gait with roll)",
-            additional_constraints="one of: " + ", ".join(walkers.bodies())))
-        self.model = self.get_parameter("model").value
+        self.model = declare(self, "model", "planar", "walker model to simulate: planar (compass "
+                             "gait), torso (with a torso) or roll (3D compass gait with roll)",
+                             read_only=True, choices=walkers.bodies())
         if self.model not in walkers.bodies():
             raise ConfigError(f"model {self.model!r} is not supported; "
                               f"available: {', '.join(walkers.bodies())}")
@@ -170,61 +161,40 @@ class SimNode(Node):
 
     # -- parameters -------------------------------------------------------------
     def _declare(self, p) -> None:
-        for name, (default, desc) in {
-            "real_time_factor": _double(
-                "sim seconds per wall second; 1.0 = paced to the wall clock, "
-                "0.0 = lockstep, as fast as possible, waiting at each TOP for its command",
-                1.0, 0.0, 100.0),
-            "lockstep_max_factor": _double(
-                "lockstep only: the most sim seconds per wall second (0 = no limit); a limit "
-                "keeps a recorder on a small machine from falling behind", 0.0, 0.0, 1000.0),
-            "initial_pitch_rate": _double(
-                "stance pitch rate (rad/s) at the first TOP after start and after each reset; "
-                "0 = start from standing", 0.0, 0.0, p.max_pitch_rate),
-            "command_timeout": _double(
-                "s of wall time to wait for the step_command answering a TOP (lockstep: then apply "
-                "the last good command; paced: then warn)", 1.0, 0.01, 60.0),
-            "status_rate": _double("Hz of sim time at which status is published (also on every "
-                                   "change)", 5.0, 0.1, 100.0, read_only=True),
-            "marker_rate": _double("Hz of sim time at which markers are published; 0 = none",
-                                   30.0, 0.0, 100.0, read_only=True),
-        }.items():
-            self.declare_parameter(name, default, desc)
-        self.declare_parameter("wait_for_subscribers", 0, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, read_only=True,
-            description="publish nothing until this many other nodes each subscribe to every "
-                        "topic the sim publishes (1: a recorder), so that they get every message",
-            integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
+        d = partial(declare, self)
+        d("real_time_factor", 1.0, "sim seconds per wall second; 1.0 = paced to the wall clock, "
+          "0.0 = lockstep, as fast as possible, waiting at each TOP for its command", 0.0, 100.0)
+        d("lockstep_max_factor", 0.0, "lockstep only: the most sim seconds per wall second (0 = no "
+          "limit); a limit keeps a recorder on a small machine from falling behind", 0.0, 1000.0)
+        d("initial_pitch_rate", 0.0, "stance pitch rate (rad/s) at the first TOP after start and "
+          "after each reset; 0 = start from standing", 0.0, p.max_pitch_rate)
+        d("command_timeout", 1.0, "s of wall time to wait for the step_command answering a TOP "
+          "(lockstep: then apply the last good command; paced: then warn)", 0.01, 60.0)
+        ro = partial(d, read_only=True)
+        ro("status_rate", 5.0, "Hz of sim time at which status is published (also on every "
+           "change)", 0.1, 100.0)
+        ro("marker_rate", 30.0, "Hz of sim time at which markers are published; 0 = none", 0.0, 100.0)
+        ro("wait_for_subscribers", 0, "publish nothing until this many other nodes each subscribe "
+           "to every topic the sim publishes (1: a recorder), so that they get every message", 0, 100)
         # perturbations: all read-only, recorded on `perturbations` (terrain: planar walker only)
-        self.declare_parameter("seed", 0, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, read_only=True,
-            description="seed of the random terrain and of the TOP noise (independent streams)",
-            integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]))
-        for name, (default, desc) in {
-            "terrain_amplitude": _double(
-                "m: seeded random terrain, each step's foothold height change uniform in "
-                "[-a, a]; 0 = flat ground (the paper); model planar only", 0.0, 0.0, 0.2,
-                read_only=True),
-            "top_noise": _double("rad/s: std of the seeded Gaussian noise added to the TOP pitch "
-                                 "rate published on top (what the controller sees)",
-                                 0.0, 0.0, 1.0, read_only=True),
-            "mass_scale": _double("simulated mass / nominal, hip and torso masses alike (the "
-                                  "controller keeps its tables)",
-                                  1.0, 0.1, 10.0, read_only=True),
-            "leg_length_scale": _double("simulated leg length / nominal", 1.0, 0.5, 2.0,
-                                        read_only=True),
-            "torque_limit_scale": _double("simulated ankle-torque limit / nominal; commanded "
-                                          "torques saturate at it", 1.0, 0.0, 10.0, read_only=True),
-            "push_phase": _double("pushes stamped 0: -1 = at once; f in [0, 1) = when the stance "
-                                  "angle reaches f of its touchdown angle in the coming step",
-                                  -1.0, -1.0, 0.999, read_only=True),
-            # the walker with roll: its TOP 0 state besides the pitch rate
-            "initial_roll": _double("model roll: stance roll (rad, + = hip right of the foot) at TOP 0 "
-                                    "after start and each reset", 0.0, -0.25, 0.25),
-            "initial_roll_rate": _double("model roll: roll rate (rad/s) at TOP 0 after start and "
-                                         "each reset", 0.0, -0.5, 0.5),
-        }.items():
-            self.declare_parameter(name, default, desc)
+        ro("seed", 0, "seed of the random terrain and of the TOP noise (independent streams)",
+           0, 2**31 - 1)
+        ro("terrain_amplitude", 0.0, "m: seeded random terrain, each step's foothold height change "
+           "uniform in [-a, a]; 0 = flat ground (the paper); model planar only", 0.0, 0.2)
+        ro("top_noise", 0.0, "rad/s: std of the seeded Gaussian noise added to the TOP pitch rate "
+           "published on top (what the controller sees)", 0.0, 1.0)
+        ro("mass_scale", 1.0, "simulated mass / nominal, hip and torso masses alike (the "
+           "controller keeps its tables)", 0.1, 10.0)
+        ro("leg_length_scale", 1.0, "simulated leg length / nominal", 0.5, 2.0)
+        ro("torque_limit_scale", 1.0, "simulated ankle-torque limit / nominal; commanded torques "
+           "saturate at it", 0.0, 10.0)
+        ro("push_phase", -1.0, "pushes stamped 0: -1 = at once; f in [0, 1) = when the stance "
+           "angle reaches f of its touchdown angle in the coming step", -1.0, 0.999)
+        # the walker with roll: its TOP 0 state besides the pitch rate
+        d("initial_roll", 0.0, "model roll: stance roll (rad, + = hip right of the foot) at TOP 0 "
+          "after start and each reset", -0.25, 0.25)
+        d("initial_roll_rate", 0.0, "model roll: roll rate (rad/s) at TOP 0 after start and each "
+          "reset", -0.5, 0.5)
 
     def _read_perturbations(self) -> pert.Perturbations:
         """The run's perturbations from the parameters; ConfigError if they cannot be used."""
