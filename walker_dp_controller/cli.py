@@ -28,7 +28,7 @@ import sys
 from pathlib import Path
 
 from walker_sim import walkers
-from .cli_support import EXIT_BAD_INPUT, EXIT_FAILED, CliError, check_model, load_library, write_report  # noqa: F401
+from .cli_support import EXIT_FAILED, CliError, check_model, load_library
 
 
 def _floats(text: str) -> list:
@@ -61,20 +61,11 @@ def _assignments(items, allowed, what) -> dict:
     return out
 
 
-def _walker(args):
-    """The registered walker of ``--model`` (CliError naming the choices otherwise)."""
-    return check_model(args.model)
-
-
 def _module(args):
     """The problem module of ``--model`` (the registry's per-walker hooks)."""
     from .problems import module_of
-    _walker(args)
+    check_model(args.model)
     return module_of(args.model)
-
-
-def _library(args):
-    return load_library(args.model, args.policies)
 
 
 def _analysis(args):
@@ -123,7 +114,8 @@ def cmd_solve_stand(args):
 
 def cmd_equilibria(args):
     mod = _module(args)
-    rows = [mod.equilibrium_row(p) for p in sorted(_library(args).policies, key=lambda p: p.v)]
+    policies = load_library(args.model, args.policies).policies
+    rows = [mod.equilibrium_row(p) for p in sorted(policies, key=lambda p: p.v)]
     print(json.dumps(rows, indent=2) if args.json else mod.format_equilibria(rows, args.model))
     return 0
 
@@ -145,10 +137,10 @@ def cmd_stepmap(args):
 def _schedule_run(args):
     from .closed_loop import loop_of, run_schedule, settle_table
     try:
-        loop = loop_of(_walker(args).name)
+        loop = loop_of(check_model(args.model).name)
     except ValueError as e:
         raise CliError(f"{e}; `walker_dp claims --model {args.model}` runs its roll-recovery closed loop") from None
-    lib = _library(args)
+    lib = load_library(args.model, args.policies)
     try:
         run = run_schedule(lib, args.schedule, args.hold, initial_pitch_rate=args.initial_pitch_rate, loop=loop)
     except KeyError as e:
@@ -182,10 +174,9 @@ def cmd_claims(args):
 
 def cmd_compare(args):
     from .analysis.compare import compare, format_comparison
-    if _walker(args).name != "planar":
+    if check_model(args.model).name != "planar":
         raise CliError(f"compare covers the planar walker; --model {args.model} is not supported")
-    lib = _library(args)
-    print(format_comparison(compare(lib)))
+    print(format_comparison(compare(load_library(args.model, args.policies))))
     return 0
 
 
@@ -248,6 +239,14 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
 
+    def command(name, func, summary, *parts):
+        """A subcommand running ``func``, with the shared options ``parts`` (model_arg, ...) first."""
+        sp = sub.add_parser(name, help=summary)
+        for part in parts:
+            part(sp)
+        sp.set_defaults(func=func)
+        return sp
+
     def model_arg(sp):
         sp.add_argument("--model", default="planar",
                         help="walker model: " + "; ".join(f"{w.name} ({w.summary})" for w in walkers.WALKERS.values()))
@@ -272,9 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--initial-pitch-rate", type=float, default=0.0,
                         help="TOP pitch rate at t = 0 in rad/s, [0, 3] (default 0: standing)")
 
-    s = sub.add_parser("solve", help="solve policies and write them with index.json")
-    model_arg(s)
-    grid_args(s)
+    s = command("solve", cmd_solve, "solve policies and write them with index.json", model_arg, grid_args)
     s.add_argument("--velocities", type=_floats, help="desired velocities v in m/s (default: the paper's 15)")
     s.add_argument("--discount", type=float, default=0.99, help="discount per step (default 0.99)")
     s.add_argument("--method", choices=("policy_iteration", "value_iteration"), default="policy_iteration")
@@ -283,20 +280,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --model torso: also solve torso-vertical into DIR from the same transition "
                         "table (how the shipped torso and torso_vertical sets are made)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
-    s.set_defaults(func=cmd_solve)
 
-    ss = sub.add_parser("solve-stand", help="solve the 1 ms standing law (planar walker) and write it")
+    ss = command("solve-stand", cmd_solve_stand, "solve the 1 ms standing law (planar walker) and write it")
     ss.add_argument("--out", required=True, help="output directory (shipped: policies/planar_stand)")
-    ss.set_defaults(func=cmd_solve_stand)
 
-    e = sub.add_parser("equilibria", help="closed-loop equilibria of the policies")
-    model_arg(e)
-    policies_arg(e)
+    e = command("equilibria", cmd_equilibria, "closed-loop equilibria of the policies", model_arg, policies_arg)
     e.add_argument("--json", action="store_true", help="print a JSON list")
-    e.set_defaults(func=cmd_equilibria)
 
-    m = sub.add_parser("stepmap", help="one TOP-to-TOP step of the model")
-    model_arg(m)
+    m = command("stepmap", cmd_stepmap, "one TOP-to-TOP step of the model", model_arg)
     m.add_argument("--state", nargs="+", default=[], metavar="NAME=VALUE",
                    help="pitch_rate=X (rad/s); --model roll adds roll=R (rad, |R| <= 0.25, + hip right "
                         "of the foot) roll_rate=RR (rad/s, |RR| <= 0.5)")
@@ -304,39 +295,26 @@ def build_parser() -> argparse.ArgumentParser:
                    help="step_angle=P (rad, (0,1)) ankle_torque=T (N m, [-1,1]); --model roll adds "
                         "step_roll=PR (rad, |PR| <= 0.5, + swing foot right of the hip)")
     m.add_argument("--json", action="store_true")
-    m.set_defaults(func=cmd_stepmap)
 
-    si = sub.add_parser("simulate", help="offline closed loop over a velocity schedule")
-    model_arg(si)
-    policies_arg(si)
-    schedule_args(si)
+    si = command("simulate", cmd_simulate, "offline closed loop over a velocity schedule",
+                 model_arg, policies_arg, schedule_args)
     si.add_argument("--json", action="store_true")
-    si.set_defaults(func=cmd_simulate)
 
-    pl = sub.add_parser("plot", help="write the paper's figures as PNG")
-    model_arg(pl)
-    policies_arg(pl)
-    schedule_args(pl)
+    pl = command("plot", cmd_plot, "write the paper's figures as PNG", model_arg, policies_arg, schedule_args)
     pl.add_argument("--out", required=True, help="output directory for the PNG files")
-    pl.set_defaults(func=cmd_plot)
 
-    cl = sub.add_parser("claims", help="the paper's Section IV claims on the roll library (JSON): plane fit, "
-                                       "gains, alpha, recovery set")
-    model_arg(cl)
-    policies_arg(cl)
+    cl = command("claims", cmd_claims, "the paper's Section IV claims on the roll library (JSON): plane fit, "
+                                       "gains, alpha, recovery set",
+                 model_arg, policies_arg)
     cl.add_argument("--no-recovery", action="store_true", help="skip the closed-loop recovery set")
-    cl.set_defaults(func=cmd_claims)
 
-    cp = sub.add_parser("compare", help="DP tables vs gain-scheduled linear laws vs LQR, same scenarios")
-    model_arg(cp)
-    policies_arg(cp)
-    cp.set_defaults(func=cmd_compare)
+    command("compare", cmd_compare, "DP tables vs gain-scheduled linear laws vs LQR, same scenarios",
+            model_arg, policies_arg)
 
-    rb = sub.add_parser("robustness", help="basin, pushes, terrain, model mismatch and TOP noise of each "
-                                           "policy (planar: DP vs gain-scheduled vs LQR); writes "
-                                           "docs/robustness.md (torso, roll: docs/robustness_<model>.md)")
-    model_arg(rb)
-    policies_arg(rb)
+    rb = command("robustness", cmd_robustness, "basin, pushes, terrain, model mismatch and TOP noise of each "
+                                               "policy (planar: DP vs gain-scheduled vs LQR); writes "
+                                               "docs/robustness.md (torso, roll: docs/robustness_<model>.md)",
+                 model_arg, policies_arg)
     rb.add_argument("--out", default=None,
                     help="markdown report; figures go to figures/ beside it (default docs/robustness.md "
                          "for planar, docs/robustness_torso.md, docs/robustness_torso_vertical.md, "
@@ -347,17 +325,14 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--quick", action="store_true", help="coarse scans, 3 seeds, no simulator check (seconds)")
     rb.add_argument("--no-sim-check", action="store_true", help="skip re-running thresholds on the 1 ms simulator")
     rb.add_argument("--quiet", action="store_true", help="no progress lines")
-    rb.set_defaults(func=cmd_robustness)
 
-    pb = sub.add_parser("plot-bag", help="Fig. 6-style figure from a recorded bag")
+    pb = command("plot-bag", cmd_plot_bag, "Fig. 6-style figure from a recorded bag")
     pb.add_argument("bag", help="bag directory (or .mcap file)")
     pb.add_argument("--out", required=True, help="output PNG path")
     pb.add_argument("--namespace", default="", help="namespace of the walker topics in the bag")
-    pb.set_defaults(func=cmd_plot_bag)
 
-    sw = sub.add_parser("sweep", help="solve and measure policy libraries over a grid of cost weights, "
-                                      "model parameters and grid resolutions, on Dask")
-    model_arg(sw)
+    sw = command("sweep", cmd_sweep, "solve and measure policy libraries over a grid of cost weights, "
+                                     "model parameters and grid resolutions, on Dask", model_arg)
     sw.add_argument("--spec", required=True, help="sweep spec YAML (axes, velocities, schedule; "
                                                   "see sweeps/paper_weights.yaml)")
     sw.add_argument("--out", required=True, help="output directory: results.csv (one row per cell and "
@@ -366,12 +341,10 @@ def build_parser() -> argparse.ArgumentParser:
                                         "(default: an embedded LocalCluster on this machine)")
     sw.add_argument("--workers", type=int, help="worker processes of the embedded cluster (default: cores)")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
-    sw.set_defaults(func=cmd_sweep)
 
-    sr = sub.add_parser("sweep-report", help="trade-off figures and a markdown summary of a sweep")
+    sr = command("sweep-report", cmd_sweep_report, "trade-off figures and a markdown summary of a sweep")
     sr.add_argument("dir", help="sweep output directory (the --out of `walker_dp sweep`)")
     sr.add_argument("--out", help="where to write sweep_*.png and report.md (default: DIR)")
-    sr.set_defaults(func=cmd_sweep_report)
     return p
 
 
