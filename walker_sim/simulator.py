@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 from . import walkers
 from .models import planar, roll, torso
-from .models.hooks import HipState, SimulatorHooks, Touchdown, _minus_omega
+from .models.hooks import HipState, SimulatorHooks, Touchdown, _minus_omega, within
 
 TICK_NS = 1_000_000  # 1 ms in nanoseconds
 STAND_LIMIT = 0.6    # rad: |theta| beyond this while standing is a fall ('lost_balance')
@@ -258,13 +258,10 @@ class Simulator:
         p = self.params
         if not (math.isfinite(step_angle) and 0.0 < step_angle < p.max_step_angle):
             raise ValueError(f"step_angle must be in (0, {p.max_step_angle}) rad, got {step_angle!r}")
-        if not (math.isfinite(ankle_torque) and abs(ankle_torque) <= p.max_ankle_torque + 1e-9):
-            raise ValueError(f"ankle_torque must be in [-{p.max_ankle_torque}, {p.max_ankle_torque}] N m, "
-                             f"got {ankle_torque!r}")
+        tmax = p.max_ankle_torque
         # rounding of an interpolated saturated torque (1 + 2e-16) is clamped, not refused
-        ankle_torque = max(-p.max_ankle_torque, min(p.max_ankle_torque, ankle_torque))
+        self.ankle_torque = max(-tmax, min(tmax, within("ankle_torque", ankle_torque, tmax, "N m", 1e-9)))
         self.step_angle = float(step_angle)
-        self.ankle_torque = float(ankle_torque)
         if self.hooks.action_name:
             setattr(self, self.hooks.action_name, action)
         self._action = action

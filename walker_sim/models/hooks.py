@@ -16,6 +16,7 @@ walker) leaves ``extra`` empty and ``x`` stays 0.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
@@ -52,6 +53,13 @@ class Touchdown(NamedTuple):
     rate: Callable | None
     exact: bool = False
     fall: str = ""
+
+
+def within(name: str, value, bound: float, unit: str, slack: float = 0.0) -> float:
+    """``value`` as a float; ValueError unless it is finite and in [-bound, bound] (+ slack)."""
+    if not (math.isfinite(value) and abs(value) <= bound + slack):
+        raise ValueError(f"{name} must be in [-{bound}, {bound}] {unit}, got {value!r}")
+    return float(value)
 
 
 def _minus_omega(y):

@@ -79,7 +79,7 @@ import numpy as np
 
 from . import planar
 from .hermite import _hermite, _hermite_cross
-from .hooks import HipState, SimulatorHooks, Touchdown
+from .hooks import HipState, SimulatorHooks, Touchdown, within
 from .planar import FELL_BACK, INVALID, NO_TOP, OK, TOO_FAST  # noqa: F401  (re-exported)
 from .planar import forward_speed  # noqa: F401  (2 l sin(phi/2) / T, the cost's estimate)
 
@@ -680,20 +680,13 @@ class RollHooks(SimulatorHooks):
     def initial(self, roll: float = 0.0, roll_rate: float = 0.0):
         """Stance roll ``roll`` (rad) and ``roll_rate`` (rad/s) within the TOP state's ranges."""
         p = self.p
-        if not (math.isfinite(roll) and abs(roll) <= p.max_roll):
-            raise ValueError(f"initial roll must be in [-{p.max_roll}, {p.max_roll}] rad, got {roll!r}")
-        if not (math.isfinite(roll_rate) and abs(roll_rate) <= p.max_roll_rate):
-            raise ValueError(f"initial roll rate must be in [-{p.max_roll_rate}, {p.max_roll_rate}] rad/s, "
-                             f"got {roll_rate!r}")
-        return float(roll), float(roll_rate), 0.0
+        return (within("initial roll", roll, p.max_roll, "rad"),
+                within("initial roll rate", roll_rate, p.max_roll_rate, "rad/s"), 0.0)
 
     def action(self, step_roll: float = 0.0):
         """``step_roll`` (rad, |.| <= 0.5): swing roll hip angle at touchdown, + = foot to the right."""
-        p = self.p
-        if not (math.isfinite(step_roll) and abs(step_roll) <= p.max_step_roll + 1e-9):
-            raise ValueError(f"step_roll must be in [-{p.max_step_roll}, {p.max_step_roll}] rad, "
-                             f"got {step_roll!r}")
-        return max(-p.max_step_roll, min(p.max_step_roll, float(step_roll)))
+        m = self.p.max_step_roll
+        return max(-m, min(m, within("step_roll", step_roll, m, "rad", 1e-9)))
 
     def accel(self, tau, action):
         p, sin, cos = self.p, math.sin, math.cos

@@ -71,7 +71,7 @@ import numpy as np
 
 from . import planar
 from .hermite import _hermite, _hermite_cross
-from .hooks import HipState, SimulatorHooks, level_guard
+from .hooks import HipState, SimulatorHooks, level_guard, within
 from .planar import FELL_BACK, INVALID, NO_TOP, OK, TOO_FAST  # noqa: F401  (re-exported)
 from .planar import forward_speed, touchdown_guard  # noqa: F401  (the same geometry)
 
@@ -670,20 +670,13 @@ class TorsoHooks(SimulatorHooks):
 
     def initial(self, torso_angle: float = 0.0, torso_rate: float = 0.0):
         """The torso at ``torso_angle`` (rad) and ``torso_rate`` (rad/s); the servo holds it there."""
-        p = self.p
-        if not (math.isfinite(torso_angle) and abs(torso_angle) <= p.max_torso_angle):
-            raise ValueError(f"initial torso angle must be in [-{p.max_torso_angle}, {p.max_torso_angle}] rad, "
-                             f"got {torso_angle!r}")
+        torso_angle = within("initial torso angle", torso_angle, self.p.max_torso_angle, "rad")
         if not math.isfinite(torso_rate):
             raise ValueError(f"initial torso rate must be finite, got {torso_rate!r}")
-        return float(torso_angle), float(torso_rate), float(torso_angle)
+        return torso_angle, float(torso_rate), torso_angle
 
     def action(self, torso_target: float = 0.0):
-        p = self.p
-        if not (math.isfinite(torso_target) and abs(torso_target) <= p.max_torso_angle):
-            raise ValueError(f"torso_target must be in [-{p.max_torso_angle}, {p.max_torso_angle}] rad, "
-                             f"got {torso_target!r}")
-        return float(torso_target)
+        return within("torso_target", torso_target, self.p.max_torso_angle, "rad")
 
     def accel(self, tau, psi_d):
         p, sin, cos = self.p, math.sin, math.cos
