@@ -382,9 +382,7 @@ class PerturbedStep(NamedTuple):
     reason: np.ndarray           # int8, codes of :data:`REASONS`
     touchdown_angle: np.ndarray  # rad, stance angle at touchdown (nan where unreachable)
 
-    @property
-    def fell(self) -> np.ndarray:
-        return self.reason != planar.OK
+    fell = planar.StepResult.fell
 
 
 def perturbed_step_map(pitch_rate, step_angle, ankle_torque, params: PlanarParams = PlanarParams(),

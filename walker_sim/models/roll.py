@@ -72,7 +72,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -81,6 +81,7 @@ from . import planar
 from .hermite import _hermite, _hermite_cross
 from .hooks import HipState, SimulatorHooks, Touchdown, within
 from .planar import FELL_BACK, INVALID, NO_TOP, OK, TOO_FAST  # noqa: F401  (re-exported)
+from .planar import PlanarParams, StepResult
 from .planar import forward_speed  # noqa: F401  (2 l sin(phi/2) / T, the cost's estimate)
 
 FELL_SIDEWAYS = 5  # |roll| >= params.fall_roll at touchdown or at TOP, or >= RUNAWAY_ROLL at any
@@ -117,10 +118,7 @@ class RollParams:
     fall_roll: float = 1.0            # rad, |roll| at which the hip has fallen sideways
     max_touchdown_pitch: float = 0.75  # rad, stance pitch by which the swing foot must land
 
-    @property
-    def inertia(self) -> float:
-        """Moment of inertia about the ankle, kg m^2 (I = m l^2 for a point mass)."""
-        return self.mass * self.leg_length ** 2
+    inertia = PlanarParams.inertia   # kg m^2, I = m l^2 about the ankle
 
     @property
     def alpha(self) -> float:
@@ -132,8 +130,7 @@ class RollParams:
         """
         return math.sqrt(self.mass * self.gravity * self.leg_length / self.inertia)
 
-    def to_dict(self) -> dict:
-        return asdict(self)
+    to_dict = PlanarParams.to_dict
 
 
 class RollStepResult(NamedTuple):
@@ -145,18 +142,14 @@ class RollStepResult(NamedTuple):
     step_time: np.ndarray        # s from TOP to TOP (nan where failed)
     reason: np.ndarray           # int8 failure reason, OK = 0
 
-    @property
-    def fell(self) -> np.ndarray:
-        return self.reason != OK
+    fell = StepResult.fell
 
 
 # --- hybrid dynamics pieces ----------------------------------------------------
 
 def stance_acceleration(theta, phi, omega, rho, tau, p: RollParams = RollParams()):
     """(theta'', phi'') of the stance dynamics (rad/s^2)."""
-    st, ct = np.sin(theta), np.cos(theta)
-    sp, cp = np.sin(phi), np.cos(phi)
-    return stance_accel(st, ct, sp, cp, omega, rho, tau, p)
+    return stance_accel(np.sin(theta), np.cos(theta), np.sin(phi), np.cos(phi), omega, rho, tau, p)
 
 
 def stance_accel(st, ct, sp, cp, om, rh, tau, p: RollParams):
@@ -317,17 +310,11 @@ def _phase1_levels(w0, ph0, rh0, tau, p: RollParams, dtype, theta_max):
     J = levels.size
     G = w0.size
     rec = np.full((G, J, 4), np.nan)
-    rec[:, 0, 0] = 0.0
-    rec[:, 0, 1] = w0
-    rec[:, 0, 2] = ph0
-    rec[:, 0, 3] = rh0
+    rec[:, 0, 0], rec[:, 0, 1], rec[:, 0, 2], rec[:, 0, 3] = 0.0, w0, ph0, rh0
     stop = np.full(G, OK, dtype=np.int8)
     h = dtype(p.dt)
     th = np.zeros(G, dtype)
-    ph = ph0.astype(dtype)
-    om = w0.astype(dtype)
-    rh = rh0.astype(dtype)
-    tq = tau.astype(dtype)
+    ph, om, rh, tq = (a.astype(dtype) for a in (ph0, w0, rh0, tau))
     ath, aph = stance_accel(np.sin(th), np.cos(th), np.sin(ph), np.cos(ph), om, rh, tq, p)
     rows = np.arange(G)
     stuck = (om == 0) & (ath <= 0)
@@ -461,10 +448,7 @@ def _phase2(th, ph, om, rh, tau, t_left, p: RollParams, dtype, pool: int = 200_0
     """
     n = th.size
     reason = np.full(n, NO_TOP, dtype=np.int8)
-    t_top = np.full(n, np.nan)
-    om_t = np.full(n, np.nan)
-    ph_t = np.full(n, np.nan)
-    rh_t = np.full(n, np.nan)
+    t_top, om_t, ph_t, rh_t = (np.full(n, np.nan) for _ in range(4))
     h = dtype(p.dt)
     queue = np.nonzero(om > 0)[0]
     q = 0
@@ -544,15 +528,12 @@ def step_groups(w0, roll0, rate0, tau, step_angles, step_rolls, p: RollParams = 
                                         s_ax[fi], r_ax[ri], p)
         r2, t2b, w1, ph1, rh1 = _phase2(th_p, ph_p, om_p, rh_p, tau[lo:hi][gi],
                                         p.max_step_time - tc.ravel()[ok], p, dtype, pool=chunk)
-        rflat = rr.ravel().copy()
-        rflat[ok] = r2
-        reason[lo:hi] = rflat.reshape(hi - lo, F, R)
-        good = ok[r2 == OK]
+        reason[lo:hi] = rr
+        reason[lo:hi].reshape(-1)[ok] = r2          # views: the arrays are C-contiguous
         sub = r2 == OK
+        good = ok[sub]
         for o, v in zip(out, (w1[sub], ph1[sub], rh1[sub], tc.ravel()[good] + t2b[sub])):
-            flat = o[lo:hi].reshape(-1)
-            flat[good] = v
-            o[lo:hi] = flat.reshape(hi - lo, F, R)
+            o[lo:hi].reshape(-1)[good] = v
         t3 = time.perf_counter()
         PROFILE["phase1_s"] += t1 - t0
         PROFILE["readoff_s"] += t2 - t1
@@ -616,7 +597,6 @@ def _diag_groups(keys, s, r, p, dtype, chunk):
                                        p.max_touchdown_pitch)
     out = [np.full(G, np.nan) for _ in range(4)]
     reason = np.empty(G, dtype=np.int8)
-    rr = np.empty(G, dtype=np.int8)
     vals = [np.empty(G) for _ in range(5)]
     # read off each group's own pair: loop over unique pairs to keep it vectorised
     pairs, inv = np.unique(np.stack([s, r], axis=1), axis=0, return_inverse=True)
@@ -624,11 +604,10 @@ def _diag_groups(keys, s, r, p, dtype, chunk):
     for k in range(pairs.shape[0]):
         m = np.nonzero(inv == k)[0]
         res = _readoff(levels, rec[m], stop[m], keys[m, 3], pairs[k:k + 1, 0], pairs[k:k + 1, 1], p)
-        rr[m] = res[0][:, 0, 0]
+        reason[m] = res[0][:, 0, 0]
         for v, x in zip(vals, res[1:]):
             v[m] = x[:, 0, 0]
-    ok = np.nonzero(rr == -1)[0]
-    reason[:] = rr
+    ok = np.nonzero(reason == -1)[0]
     th_p, ph_p, om_p, rh_p = impact(vals[1][ok], vals[2][ok], vals[3][ok], vals[4][ok], s[ok], r[ok], p)
     r2, t2, w1, ph1, rh1 = _phase2(th_p, ph_p, om_p, rh_p, keys[ok, 3], p.max_step_time - vals[0][ok],
                                    p, dtype, pool=chunk)
@@ -642,9 +621,7 @@ def _diag_groups(keys, s, r, p, dtype, chunk):
 
 def mirror(roll, roll_rate, step_roll=None):
     """The mirror image across the walking plane: roll quantities change sign."""
-    if step_roll is None:
-        return -np.asarray(roll), -np.asarray(roll_rate)
-    return -np.asarray(roll), -np.asarray(roll_rate), -np.asarray(step_roll)
+    return tuple(-np.asarray(a) for a in (roll, roll_rate, step_roll) if a is not None)
 
 
 # --- the 1 ms simulator's hooks -------------------------------------------------

@@ -64,7 +64,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -73,13 +73,13 @@ from . import planar
 from .hermite import _hermite, _hermite_cross
 from .hooks import HipState, SimulatorHooks, level_guard, within
 from .planar import FELL_BACK, INVALID, NO_TOP, OK, TOO_FAST  # noqa: F401  (re-exported)
+from .planar import PlanarParams, StepResult
 from .planar import forward_speed, touchdown_guard  # noqa: F401  (the same geometry)
 
 TORSO_FELL = 5     # the torso reached the horizontal (|psi| >= pi/2): it fell over the hip
 REASONS = planar.REASONS + ("torso_fell",)
 
-# Wall time spent in each phase of the step map since the last reset_profile()
-# (read by the benchmark to say what dominates).
+# Wall time spent in each phase of the step map since the last reset_profile() (read by the benchmark).
 PROFILE = {"phase1_s": 0.0, "phase2_s": 0.0, "groups": 0, "phase2_trajectories": 0}
 
 
@@ -127,8 +127,7 @@ class TorsoParams:
                                    max_step_angle=self.max_step_angle,
                                    max_ankle_torque=self.max_ankle_torque)
 
-    def to_dict(self) -> dict:
-        return asdict(self)
+    to_dict = PlanarParams.to_dict
 
 
 class TorsoStepResult(NamedTuple):
@@ -140,9 +139,7 @@ class TorsoStepResult(NamedTuple):
     step_time: np.ndarray        # s from TOP to TOP (nan where failed)
     reason: np.ndarray           # int8 failure reason, OK = 0
 
-    @property
-    def fell(self) -> np.ndarray:
-        return self.reason != OK
+    fell = StepResult.fell
 
 
 # --- hybrid dynamics pieces ----------------------------------------------------
@@ -400,10 +397,7 @@ def _phase1(w0, psi0, nu0, tau, psid, gstart, gend, targets, p, dtype):
     """
     n_in = targets.size
     reason = np.full(n_in, -1, dtype=np.int8)
-    t_cross = np.full(n_in, np.nan)
-    om_m = np.full(n_in, np.nan)
-    ps_m = np.full(n_in, np.nan)
-    nu_m = np.full(n_in, np.nan)
+    t_cross, om_m, ps_m, nu_m = (np.full(n_in, np.nan) for _ in range(4))
     h = dtype(p.dt)
     tgt = targets.astype(dtype)
     rows = np.arange(w0.size)                    # group index of each batch row
@@ -482,10 +476,7 @@ def _phase2(omega, psi, nu, tau, psid, half_phi, t_left, p, dtype, pool: int = 2
     """
     n = omega.size
     reason = np.full(n, NO_TOP, dtype=np.int8)
-    t_top = np.full(n, np.nan)
-    om_t = np.full(n, np.nan)
-    ps_t = np.full(n, np.nan)
-    nu_t = np.full(n, np.nan)
+    t_top, om_t, ps_t, nu_t = (np.full(n, np.nan) for _ in range(4))
     h = dtype(p.dt)
     queue = np.nonzero(omega > 0)[0]      # omega+ <= 0: never reaches TOP (NO_TOP)
     q = 0
@@ -542,10 +533,8 @@ def step_groups(w0, psi0, tau, psid, phis, p: TorsoParams = TorsoParams(), nu0=N
     """
     w0 = np.asarray(w0, dtype=float).ravel()
     G = w0.size
-    psi0 = np.broadcast_to(np.asarray(psi0, dtype=float), (G,))
-    tau = np.broadcast_to(np.asarray(tau, dtype=float), (G,))
-    psid = np.broadcast_to(np.asarray(psid, dtype=float), (G,))
-    nu0 = np.zeros(G) if nu0 is None else np.broadcast_to(np.asarray(nu0, dtype=float), (G,))
+    psi0, tau, psid, nu0 = (np.broadcast_to(np.asarray(a, dtype=float), (G,))
+                            for a in (psi0, tau, psid, 0.0 if nu0 is None else nu0))
     phis = np.asarray(phis, dtype=float).ravel()
     F = phis.size
     order = np.argsort(phis, kind="stable")
@@ -565,10 +554,7 @@ def _step_flat(w0, psi0, nu0, tau, psid, gstart, gend, targets, p, dtype,
     n_in = targets.size
     G = w0.size
     reason = np.empty(n_in, dtype=np.int8)
-    t1 = np.empty(n_in)
-    om_m = np.empty(n_in)
-    ps_m = np.empty(n_in)
-    nu_m = np.empty(n_in)
+    t1, om_m, ps_m, nu_m = (np.empty(n_in) for _ in range(4))
     for lo in range(0, G, group_chunk):
         hi = min(G, lo + group_chunk)
         a, b = gstart[lo], gend[hi - 1]
@@ -587,16 +573,14 @@ def _step_flat(w0, psi0, nu0, tau, psid, gstart, gend, targets, p, dtype,
     nxt = [np.full(n_in, np.nan) for _ in range(4)]
     sub = r2 == OK
     good = ok[sub]
-    nxt[0][good] = w1[sub]
-    nxt[1][good] = ps1[sub]
-    nxt[2][good] = nu1[sub]
-    nxt[3][good] = t1[good] + t2[sub]
+    for o, v in zip(nxt, (w1[sub], ps1[sub], nu1[sub], t1[good] + t2[sub])):
+        o[good] = v
     t_end = time.perf_counter()
     PROFILE["phase1_s"] += t_mid - t_start
     PROFILE["phase2_s"] += t_end - t_mid
     PROFILE["groups"] += G
     PROFILE["phase2_trajectories"] += int(ok.size)
-    return nxt[0], nxt[1], nxt[2], nxt[3], reason
+    return (*nxt, reason)
 
 
 def _valid(w0, psi0, nu0, phi, tau, psid, p):
