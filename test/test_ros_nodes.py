@@ -84,7 +84,7 @@ def test_wire_layouts_are_the_registry_fields():
     from walker_sim import walkers
     from walker_sim.simulator import simulator_class
     assert wire.HIP_STATE_JOINTS == walkers.ros_fields("planar").hip_joints
-    assert wire.ROLL_TOP_JOINTS == walkers.get("roll").ros.top_joints
+    assert wire.TOP_JOINTS == walkers.get("planar").ros.top_joints
     for body in walkers.bodies():
         f = walkers.ros_fields(body)
         assert f.hip_joints[:4] == wire.HIP_STATE_JOINTS and f.top_joints[:2] == wire.TOP_JOINTS

@@ -15,7 +15,7 @@ from ros_procs import deserialize_all, raw_stamp_ns, joint, stamp_ns
 from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_proc  # noqa: F401
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
-from walker_sim import ros_msgs as wire
+from walker_sim import walkers
 from walker_sim.ros_common import qos_profile
 
 ROLL = PolicyLibrary.load(default_policy_dir("roll"))
@@ -46,7 +46,7 @@ def test_roll_walker_walks_50_steps_from_a_roll_perturbation(ros, tmp_path):
             assert st["commands_rejected"] == "0" and st["command_timeouts"] == "0"
             assert sim.stop() == 0 and ctl.stop() == 0
     tops = w.tops[:51]
-    assert all(list(t.name) == list(wire.ROLL_TOP_JOINTS) for t in tops)
+    assert all(list(t.name) == list(walkers.ros_fields("roll").top_joints) for t in tops)
     rolls = [joint(t, "stance_roll") for t in tops]
     rates = [joint(t, "stance_roll", "velocity") for t in tops]
     assert rolls[0] == 0.15 and rates[0] == -0.3
@@ -66,7 +66,7 @@ def test_roll_walker_walks_50_steps_from_a_roll_perturbation(ros, tmp_path):
     assert joint(answered[0][1], "hip_roll") > 0.0
     # hip_state carries the roll entries every 1 ms; the hip moves sideways
     hips = deserialize_all(raw_hips, JointState)
-    assert list(hips[-1].name) == list(wire.ROLL_HIP_STATE_JOINTS)
+    assert list(hips[-1].name) == list(walkers.ros_fields("roll").hip_joints)
     stamps = [stamp_ns(m) for m in hips]
     assert all(b - a == 1_000_000 for a, b in zip(stamps, stamps[1:]))
     assert max(abs(joint(m, "hip_y")) for m in hips) > 0.01

@@ -17,7 +17,7 @@ from ros_procs import deserialize_all, raw_stamp_ns, Proc, exe, joint, ros_env, 
 from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_proc  # noqa: F401
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
-from walker_sim import ros_msgs as wire
+from walker_sim import walkers
 from walker_sim.ros_common import qos_profile
 
 TORSO = PolicyLibrary.load(default_policy_dir("torso"))
@@ -93,7 +93,7 @@ def test_torso_walker_reaches_commanded_speeds_across_processes(ros, tmp_path):
                 if stamp_ns(top) in cmd_of]
     assert len(answered) >= len(w.tops) - 1
     for i, top, c in answered:
-        assert list(top.name) == list(wire.TORSO_TOP_JOINTS)
+        assert list(top.name) == list(walkers.ros_fields("torso").top_joints)
         assert int(joint(c, "step_index")) == int(joint(top, "step_index")) == i
         pol = first if i < s else fast
         want = pol.action(joint(top, "stance_pitch", "velocity"), joint(top, "torso_pitch"))
@@ -104,7 +104,8 @@ def test_torso_walker_reaches_commanded_speeds_across_processes(ros, tmp_path):
     # hip_state: the torso entry every 1 ms (the probe may lag the lockstep sim, so
     # only what it got so far is checked); the servo leans the torso to the v = 2.5 target
     hips = deserialize_all(raw_hips, JointState)
-    assert len(hips) > 1000 and list(hips[-1].name) == list(wire.TORSO_HIP_STATE_JOINTS)
+    assert len(hips) > 1000
+    assert list(hips[-1].name) == list(walkers.ros_fields("torso").hip_joints)
     assert all(len(m.position) == len(m.velocity) == len(m.effort) == 5 for m in hips)
     stamps = [stamp_ns(m) for m in hips]
     assert all(b - a == 1_000_000 for a, b in zip(stamps, stamps[1:]))

@@ -56,31 +56,18 @@ class Step:
     pitch_rate: float                 # rad/s at this TOP
     step_angle: float | None = None   # rad, commanded at this TOP
     ankle_torque: float | None = None
-    torso_angle: float | None = None  # rad at this TOP (walker with a torso)
-    torso_rate: float | None = None   # rad/s at this TOP (walker with a torso)
-    torso_target: float | None = None  # rad, commanded at this TOP (walker with a torso)
-    roll: float | None = None          # rad at this TOP (walker with roll)
-    roll_rate: float | None = None     # rad/s at this TOP (walker with roll)
-    step_roll: float | None = None     # rad, commanded at this TOP (walker with roll)
+    state: tuple = ()                 # the Poincare state the policies look up; () = (pitch_rate,)
+    initial: tuple = ()               # the body's TOP state beyond the pitch rate, as its simulator
+                                      # takes it (torso angle and rate; roll and roll rate)
+    more_actions: dict = field(default_factory=dict)   # commanded beyond these two, by name
 
-    @property
-    def state(self) -> tuple:
-        """The Poincare state the policies look up."""
-        if self.torso_angle is not None:
-            return (self.pitch_rate, self.torso_angle)
-        if self.roll is not None:
-            return (self.pitch_rate, self.roll, self.roll_rate)
-        return (self.pitch_rate,)
+    def __post_init__(self):
+        self.state = self.state or (self.pitch_rate,)
 
     @property
     def actions(self) -> dict:
         """The commanded actions by name (the policies' action names)."""
-        out = {"step_angle": self.step_angle, "ankle_torque": self.ankle_torque}
-        if self.torso_angle is not None:
-            out["torso_target"] = self.torso_target
-        if self.roll is not None:
-            out["step_roll"] = self.step_roll
-        return out
+        return {"step_angle": self.step_angle, "ankle_torque": self.ankle_torque, **self.more_actions}
 
 
 @dataclass
@@ -266,10 +253,13 @@ class Run:
         from walker_sim import ros_msgs as wire
         from walker_sim.ros_common import qos_profile
 
-        from .ros_msgs import SIM_MODEL_OF
-
+        walker = walkers.get(model)
         self._wire, self._Twist = wire, Twist
-        self.sim_model = SIM_MODEL_OF[model]
+        self.sim_model = walker.body
+        self._state_names = walker.state_names
+        self._extra_entries = walker.ros.command_extras     # step_command entries of these actions:
+        self._extra_actions = tuple(n for n in walker.action_names
+                                    if n not in ("step_angle", "ankle_torque"))
         self._step_time = _step_time_predictor(self.sim_model, leg_length)
         self.segments = segments
         self.hold = hold
@@ -288,7 +278,7 @@ class Run:
                                       qos_profile("active_policy"))
         self.steps: list = []            # Step per TOP, in order
         self._by_stamp: dict = {}        # stamp -> index in steps
-        self._pending_cmds: dict = {}    # stamp -> (step_angle, torque) before its TOP arrived
+        self._pending_cmds: dict = {}    # stamp -> _command's arguments before its TOP arrived
         self.status: dict = {}
         self.next_segment = 1
         self.end_s = hold * len(segments)
@@ -301,6 +291,7 @@ class Run:
         try:
             top = w.parse_top(w.join_ns(msg.header.stamp.sec, msg.header.stamp.nanosec),
                               msg.name, msg.position, msg.velocity)
+            state = tuple(top.state(self._state_names))
         except w.MessageError:
             return
         if top.stamp_ns in self._by_stamp:
@@ -308,8 +299,9 @@ class Run:
         if top.step == 0 and self.steps:
             raise DemoError("the simulator was reset during the run")
         self._by_stamp[top.stamp_ns] = len(self.steps)
-        self.steps.append(Step(top.stamp_ns, top.pitch_rate, torso_angle=top.torso_angle,
-                               torso_rate=top.torso_rate, roll=top.roll, roll_rate=top.roll_rate))
+        initial = (top.torso_angle, top.torso_rate, top.roll, top.roll_rate)   # those it carries
+        self.steps.append(Step(top.stamp_ns, top.pitch_rate, state=state,
+                               initial=tuple(x for x in initial if x is not None)))
         self.last_progress = time.monotonic()
         index = len(self.steps) - 1
         if index == 0:
@@ -330,20 +322,17 @@ class Run:
                                        msg.name, msg.position, msg.effort, model=self.sim_model)
         except w.MessageError:
             return
-        args = (cmd.step_angle, cmd.ankle_torque, cmd.torso_pitch, cmd.lateral_step_angle)
+        args = (cmd.step_angle, cmd.ankle_torque,
+                dict(zip(self._extra_actions, cmd.extras(self._extra_entries))))
         if cmd.stamp_ns in self._by_stamp:
             self._command(cmd.stamp_ns, *args)
         else:
             self._pending_cmds[cmd.stamp_ns] = args
 
-    def _command(self, stamp_ns, step_angle, torque, torso_target=0.0, step_roll=0.0):
+    def _command(self, stamp_ns, step_angle, torque, more_actions):
         index = self._by_stamp[stamp_ns]
         st = self.steps[index]
-        st.step_angle, st.ankle_torque = step_angle, torque
-        if st.torso_angle is not None:
-            st.torso_target = torso_target
-        if st.roll is not None:
-            st.step_roll = step_roll
+        st.step_angle, st.ankle_torque, st.more_actions = step_angle, torque, more_actions
         # send the next segment's speed one step ahead if this step ends past its start:
         # the controller then answers the next TOP with the new policy
         if self.origin_s is not None and self.next_segment < len(self.segments) \
@@ -406,36 +395,21 @@ class Run:
 
 
 def _step_time_predictor(sim_model: str, leg_length: float):
-    """``f(step) -> step time (s) or None if it falls``: the model's step map for a commanded Step.
-
-    Planar: the closed-form step map.  Torso and roll: one scalar step of the
-    model's 1 ms simulator (their vectorised step maps cost ~0.1 s a call).
-    """
-    if sim_model == "planar":
-        from walker_sim.models.planar import PlanarParams, step_map
-        pp = PlanarParams(leg_length=leg_length)
-
-        def planar_time(st):
-            r = step_map(st.pitch_rate, st.step_angle, st.ankle_torque, pp)
-            return None if r.fell[()] else float(r.step_time)
-        return planar_time
+    """``f(step) -> step time (s) or None if it falls``: one step of the model's 1 ms simulator
+    from the Step's TOP under its commanded actions."""
     from walker_sim.simulator import simulator_class
-    Sim = simulator_class(sim_model)
-    if sim_model == "torso":
-        def extra(st):   # (state beyond the pitch rate at the TOP, action beyond phi and tau)
-            return (st.torso_angle, st.torso_rate or 0.0), st.torso_target
-    else:
-        def extra(st):
-            return (st.roll, st.roll_rate), st.step_roll
-    params = Sim.hooks_class.params_type(leg_length=leg_length)
+    sim_class = simulator_class(sim_model)
+    params = sim_class.hooks_class.params_type(leg_length=leg_length)
 
-    def sim_time(st):
-        state, action = extra(st)
-        sim = Sim(params, st.pitch_rate, *state)
-        sim.set_action(st.step_angle, st.ankle_torque, action)
-        ev = sim.run_to_top(params.max_step_time)
+    def step_time(st):
+        try:
+            sim = sim_class(params, st.pitch_rate, *st.initial)
+            sim.set_action(st.step_angle, st.ankle_torque, *st.more_actions.values())
+        except ValueError:       # outside the simulator's ranges: no prediction
+            return None
+        ev = sim.run_to_top(_PREDICT_WITHIN_S)
         return ev.time if ev is not None and ev.kind == "top" else None
-    return sim_time
+    return step_time
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -523,8 +497,7 @@ def walk(args, segments, leg_length: float, env: dict, bag_dir: Path, log_dir: P
     error = None
     wall0 = time.monotonic()
     try:
-        from .ros_msgs import SIM_MODEL_OF
-        ros_sim = ["--ros-args", "-p", f"model:={SIM_MODEL_OF[args.model]}"]
+        ros_sim = ["--ros-args", "-p", f"model:={walkers.body_of(args.model)}"]
         for name in walkers.get(args.model).ros.initial:   # the roll walker's TOP 0 roll state
             ros_sim += ["-p", f"{name}:={getattr(args, name)!r}"]
         ros = ["--ros-args", "-p", f"model:={args.model}"]

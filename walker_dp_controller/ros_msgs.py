@@ -11,11 +11,6 @@ import json
 import math
 from dataclasses import dataclass
 
-from walker_sim import walkers
-
-#: policy set (controller ``model``) -> the ``walker_sim`` model it drives (from the registry)
-SIM_MODEL_OF = {name: walkers.body_of(name) for name in walkers.names()}
-
 
 @dataclass(frozen=True)
 class SpeedChoice:

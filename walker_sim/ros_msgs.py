@@ -34,17 +34,7 @@ from . import walkers
 #: the walker with roll stance_roll (position = roll at TOP rad, velocity = roll rate rad/s).
 #: Each body's entries are its registry line's (:class:`walker_sim.walkers.RosFields`).
 HIP_STATE_JOINTS = walkers.ros_fields("planar").hip_joints
-TORSO_HIP_STATE_JOINTS = walkers.ros_fields("torso").hip_joints
-ROLL_HIP_STATE_JOINTS = walkers.ros_fields("roll").hip_joints
 TOP_JOINTS = walkers.ros_fields("planar").top_joints
-TORSO_TOP_JOINTS = walkers.ros_fields("torso").top_joints
-ROLL_TOP_JOINTS = walkers.ros_fields("roll").top_joints
-
-
-def hip_state_joints(model: str) -> tuple:
-    """The ``hip_state`` entry names of a simulated model."""
-    return walkers.ros_fields(model).hip_joints
-
 
 #: ``step_command`` entries written by the controller (all carried in
 #: ``position`` except the torque, which is ``stance_pitch`` effort).
@@ -74,8 +64,7 @@ _CLOCK = struct.Struct("<4siI")
 
 def split_ns(stamp_ns: int) -> tuple:
     """(sec, nanosec) of a builtin_interfaces/Time for integer nanoseconds."""
-    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    return sec, nsec
+    return divmod(int(stamp_ns), 1_000_000_000)
 
 
 def join_ns(sec: int, nanosec: int) -> int:
@@ -153,8 +142,8 @@ class JointStateCdr:
 def hip_state_values(hip, ankle_torque: float) -> tuple:
     """(position, velocity, effort) of ``hip_state`` from a simulator HipState.
 
-    A TorsoHipState (it has ``torso_pitch``) adds the torso entry, in the
-    order of :data:`TORSO_HIP_STATE_JOINTS`.
+    A hip state with ``torso_pitch`` or ``stance_roll`` adds the entries of
+    that body's ``hip_joints``, in their order.
     """
     pos = [hip.stance_pitch, hip.hip_pitch, hip.hip_x, hip.hip_z]
     vel = [hip.stance_pitch_rate, hip.hip_pitch_rate, hip.hip_vx, hip.hip_vz]
@@ -203,11 +192,9 @@ class TopEvent:
 
     def state(self, state_names) -> list:
         """The Poincare state a policy with ``state_names`` looks up; MessageError if absent."""
-        values = {"pitch_rate": self.pitch_rate, "torso_angle": self.torso_angle,
-                  "roll": self.roll, "roll_rate": self.roll_rate}
         out = []
         for n in state_names:
-            v = values.get(n)
+            v = getattr(self, n, None)
             if v is None:
                 raise MessageError(f"the policies need the TOP's {n}, which this top message "
                                    f"does not carry (is the simulator running another model?)")
@@ -226,6 +213,11 @@ class StepCommand:
     lateral_step_angle: float = 0.0    # rad, hip_roll position (0 for planar)
     torso_pitch: float = 0.0           # rad, torso_pitch position (0 for planar)
     stand: bool = False                # 'stand' position 1: after this step, the standing law
+
+    def extras(self, entries) -> tuple:
+        """The values of the ``step_command`` entries ``entries`` (a body's ``command_extras``)."""
+        by_entry = {"hip_roll": self.lateral_step_angle, "torso_pitch": self.torso_pitch}
+        return tuple(by_entry[n] for n in entries)
 
 
 def _table(names, values, what: str) -> dict:
@@ -252,6 +244,10 @@ def _index(value, what: str) -> int:
     return int(v)
 
 
+#: ``top`` entries beyond the pitch rate -> the TopEvent fields of their (position, velocity)
+_TOP_EXTRAS = {"torso_pitch": ("torso_angle", "torso_rate"), "stance_roll": ("roll", "roll_rate")}
+
+
 def parse_top(stamp_ns: int, names, position, velocity) -> TopEvent:
     """A TopEvent from a ``top`` message's fields; raises MessageError."""
     pos = _table(names, position, "position")
@@ -260,17 +256,13 @@ def parse_top(stamp_ns: int, names, position, velocity) -> TopEvent:
         raise MessageError("no stance_pitch velocity (the TOP pitch rate)")
     if "step_index" not in pos:
         raise MessageError("no step_index position")
-    torso_angle = torso_rate = None
-    if "torso_pitch" in pos:
-        torso_angle = _finite(pos["torso_pitch"], "TOP torso angle")
-        torso_rate = _finite(vel.get("torso_pitch", 0.0), "TOP torso rate")
-    roll = roll_rate = None
-    if "stance_roll" in pos:
-        roll = _finite(pos["stance_roll"], "TOP roll")
-        roll_rate = _finite(vel.get("stance_roll", 0.0), "TOP roll rate")
+    extra = {}
+    for entry, fields in _TOP_EXTRAS.items():
+        if entry in pos:
+            for name, value in zip(fields, (pos[entry], vel.get(entry, 0.0))):
+                extra[name] = _finite(value, "TOP " + name.replace("_", " "))
     return TopEvent(int(stamp_ns), _index(pos["step_index"], "step_index"),
-                    _finite(vel["stance_pitch"], "TOP pitch rate"), torso_angle, torso_rate,
-                    roll, roll_rate)
+                    _finite(vel["stance_pitch"], "TOP pitch rate"), **extra)
 
 
 def parse_step_command(stamp_ns: int, names, position, effort, model: str = "planar") -> StepCommand:
@@ -393,11 +385,8 @@ def status_values(state: str, step: int, sim_time_ns: int, fallen: bool, fall_re
         ("model", model),
         ("top_pitch_rate", f"{top_pitch_rate:.6f}"),
     ]
-    for k, v in (extra or {}).items():
-        pairs.append((k, str(v)))
-    for topic in sorted(counts):
-        pairs.append((f"count:{topic}", str(int(counts[topic]))))
-    return pairs
+    pairs += [(k, str(v)) for k, v in (extra or {}).items()]
+    return pairs + [(f"count:{topic}", str(int(counts[topic]))) for topic in sorted(counts)]
 
 
 def parse_counts(pairs) -> dict:

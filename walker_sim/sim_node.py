@@ -198,21 +198,18 @@ class SimNode(Node):
 
     def _read_perturbations(self) -> pert.Perturbations:
         """The run's perturbations from the parameters; ConfigError if they cannot be used."""
-        g = self.get_parameter
-        values = {n: g(n).value for n in ("terrain_amplitude", "top_noise", "mass_scale",
-                                          "leg_length_scale", "torque_limit_scale")}
-        nominal = {"terrain_amplitude": 0.0, "top_noise": 0.0, "mass_scale": 1.0,
-                   "leg_length_scale": 1.0, "torque_limit_scale": 1.0}
-        if not self.fields.initial and (g("initial_roll").value or g("initial_roll_rate").value):
+        def g(name):
+            return self.get_parameter(name).value
+        if not self.fields.initial and (g("initial_roll") or g("initial_roll_rate")):
             raise ConfigError("initial_roll and initial_roll_rate are for model roll only")
-        if not self.hooks.terrain and values["terrain_amplitude"] != nominal["terrain_amplitude"]:
+        terrain = g("terrain_amplitude")
+        if not self.hooks.terrain and terrain != 0.0:
             raise ConfigError(f"terrain_amplitude is implemented for the planar walker only: the "
                               f"{self.model} model's touchdown guard assumes flat ground")
         try:
-            mismatch = pert.ModelMismatch(values["mass_scale"], values["leg_length_scale"],
-                                          max(values["torque_limit_scale"], 1e-9))
-            return pert.Perturbations.from_seed(int(g("seed").value), values["terrain_amplitude"],
-                                                values["top_noise"], mismatch)
+            mismatch = pert.ModelMismatch(g("mass_scale"), g("leg_length_scale"),
+                                          max(g("torque_limit_scale"), 1e-9))
+            return pert.Perturbations.from_seed(int(g("seed")), terrain, g("top_noise"), mismatch)
         except ValueError as e:
             raise ConfigError(f"perturbation parameters: {e}") from None
 
@@ -315,8 +312,7 @@ class SimNode(Node):
             return
         if why is not None:
             return self._reject(why)
-        extra = {"torso_pitch": cmd.torso_pitch, "hip_roll": cmd.lateral_step_angle}
-        action = (cmd.step_angle, cmd.ankle_torque) + tuple(extra[n] for n in self.fields.command_extras)
+        action = (cmd.step_angle, cmd.ankle_torque) + cmd.extras(self.fields.command_extras)
         if not self.perturbations.mismatch.is_nominal:
             # the simulated ankle saturates at its (scaled) limit instead of refusing
             action = pert.saturate_action(cmd.step_angle, cmd.ankle_torque, sim.params) + action[2:]
