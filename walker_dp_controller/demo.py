@@ -17,13 +17,8 @@ it still reach the controller late, the commands show where the new policy
 took over, and the table counts from there.
 
 The analysis (:func:`analyse`, :func:`find_switches`, :func:`format_table`)
-is pure; :func:`walk` owns the processes and the ROS node.
-
-Usage::
-
-    walker_demo [--fast] [--schedule 2.5,1,5,0.75,10,2.5] [--hold 5]
-                [--name NAME] [--bags-dir bags] [--figure PNG] [--summary JSON]
-                [--log-dir DIR] [--domain-id N] [--no-record] [--max-factor X]
+is pure; :func:`walk` owns the processes and the ROS node.  ``walker_demo --help``
+lists the options.
 """
 from __future__ import annotations
 

@@ -116,7 +116,6 @@ class DpControllerNode(Node):
         self._warned: dict = {}          # warning kind -> wall time it was last logged
         self._last_top_ns = None
         self._held_top = None            # the latest TOP while waiting for subscribers
-        self.answered = 0
         self._index = -1
         self._policy = None
         self._commanded = None
@@ -187,7 +186,6 @@ class DpControllerNode(Node):
         m.header.stamp = msg.header.stamp
         m.name, m.position, m.effort = list(names), pos, eff
         self._pub_cmd.publish(m)
-        self.answered += 1
 
     def _on_cmd_vel(self, msg: Twist) -> None:
         speed = msg.linear.x
@@ -249,11 +247,6 @@ class DpControllerNode(Node):
     def _publish_active(self) -> None:
         self._pub_active.publish(String(data=active_policy_json(self._policy, self._index,
                                                                 self._commanded)))
-
-    @property
-    def policy(self):
-        """The active PolicyTable."""
-        return self._policy
 
 
 def main(args=None) -> int:

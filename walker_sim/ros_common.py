@@ -8,8 +8,8 @@ it; it imports neither), so that no simulator module depends on the controller.
 Signals: rclpy's own handlers shut the context down from inside the signal,
 under a callback that may be publishing ("publisher's context is invalid"),
 and before a node could publish its final status.  So :func:`init` installs
-handlers that only set a :class:`ShutdownFlag`, and :func:`spin` runs the
-executor in short slices that check it.  (An exception raised from a signal
+handlers that only set a :class:`ShutdownFlag`, and :func:`run_node` spins
+the executor in short slices that check it.  (An exception raised from a signal
 handler could land inside the executor's conversion of a message to Python
 and surface as a RuntimeError instead.)
 """
@@ -112,25 +112,6 @@ def init(args=None) -> ShutdownFlag:
     return ShutdownFlag().install()
 
 
-def make_executor():
-    """The executor the walker nodes spin: the EventsExecutor, about half the callback
-    latency of the SingleThreadedExecutor (its spin() never returns on Jazzy, so it
-    is spun in slices)."""
-    from rclpy.experimental import EventsExecutor
-    return EventsExecutor()
-
-
-def spin(node: Node, flag: ShutdownFlag, *, executor=None, until=None,
-         slice_s: float = SPIN_SLICE_S) -> None:
-    """Spin ``node`` in ``slice_s`` slices until the flag is set, the context ends
-    or ``until()`` is true.  A given ``executor`` must already hold the node."""
-    if executor is None:
-        executor = make_executor()
-        executor.add_node(node)
-    while rclpy.ok() and not flag.is_set() and not (until is not None and until()):
-        executor.spin_once(timeout_sec=slice_s)
-
-
 def run_node(make_node, logger_name: str, *, args=None, errors=(), error_rc: int = 2,
              describe=str, switch_interval: float | None = None) -> int:
     """Run one node until SIGINT/SIGTERM: the ``main`` of the walker nodes.
@@ -142,7 +123,9 @@ def run_node(make_node, logger_name: str, *, args=None, errors=(), error_rc: int
     logged as ``cannot start: <describe(e)>`` and gives ``error_rc``.
     KeyboardInterrupt and ExternalShutdownException end the run quietly
     (status 0).  ``switch_interval`` (s), if given, is set with
-    ``sys.setswitchinterval`` first.
+    ``sys.setswitchinterval`` first.  The node spins on an EventsExecutor
+    (about half the callback latency of the SingleThreadedExecutor; its
+    ``spin()`` never returns on Jazzy) in :data:`SPIN_SLICE_S` slices.
     """
     if switch_interval is not None:
         sys.setswitchinterval(switch_interval)
@@ -151,11 +134,13 @@ def run_node(make_node, logger_name: str, *, args=None, errors=(), error_rc: int
     rc = 0
     try:
         node = make_node()
-        executor = make_executor()
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor()
         executor.add_node(node)
         if hasattr(node, "start"):
             node.start()
-        spin(node, flag, executor=executor, until=lambda: getattr(node, "failed", False))
+        while rclpy.ok() and not flag.is_set() and not getattr(node, "failed", False):
+            executor.spin_once(timeout_sec=SPIN_SLICE_S)
         if getattr(node, "failed", False):
             rc = 1
     except (KeyboardInterrupt, ExternalShutdownException):

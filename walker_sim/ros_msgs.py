@@ -90,36 +90,24 @@ class JointStateCdr:
     def __init__(self, names, frame_id: str = ""):
         self.names = tuple(names)
         n = len(self.names)
-        fmt = ["<4s", "i", "I"]          # encapsulation, stamp.sec, stamp.nanosec
-        const = bytearray()              # bytes from frame_id to the first array's length
-        pos = 8                          # offset in the CDR body after the stamp
+        head = bytearray()               # bytes from frame_id to the first array's length
 
-        def align(a):
-            nonlocal pos
-            pad = (-pos) % a
-            const.extend(b"\x00" * pad)
-            pos += pad
-
-        def put_u32(v):
-            nonlocal pos
-            align(4)
-            const.extend(struct.pack("<I", v))
-            pos += 4
+        def put_u32(v):                  # aligned to 4 in the CDR body, where the stamp took 8
+            head.extend(bytes(-(8 + len(head)) % 4) + struct.pack("<I", v))
 
         def put_str(s):
-            nonlocal pos
             raw = s.encode() + b"\x00"
             put_u32(len(raw))
-            const.extend(raw)
-            pos += len(raw)
+            head.extend(raw)
 
         put_str(frame_id)
         put_u32(n)
         for name in self.names:
             put_str(name)
-        head = bytes(const)
-        fmt.append(f"{len(head)}s")
-        # three float64 sequences: length (aligned to 4), then values aligned to 8
+        # encapsulation, stamp.sec, stamp.nanosec, the head; then three float64 sequences:
+        # length (aligned to 4), then values aligned to 8
+        fmt = [f"<4siI{len(head)}s"]
+        pos = 8 + len(head)
         for _ in range(3):
             pad4 = (-pos) % 4
             pos += pad4 + 4
@@ -127,7 +115,7 @@ class JointStateCdr:
             pos += pad8 + 8 * n
             fmt.append(f"{pad4}xI{pad8}x{n}d")
         self._struct = struct.Struct("".join(fmt))
-        self._head = head
+        self._head = bytes(head)
         self._n = n
         self.size = self._struct.size
 

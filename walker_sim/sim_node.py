@@ -12,20 +12,10 @@ the status texts, the markers) are the pure classes of
 line (:class:`walker_sim.walkers.RosFields`), what it can do (terrain,
 standing) from its simulator hooks.
 
-Timing (``real_time_factor``):
-
-* ``> 0``, paced: boundary k of sim time is published at the absolute wall
-  deadline ``anchor + k * 1 ms / real_time_factor``.  The tick leading to a
-  boundary is computed ahead, right after the previous boundary went out, so
-  a TOP inside it is published up to 1 ms early and the controller's answer
-  usually arrives before the rest of the tick must be computed; if it does
-  not, the previous action stays in force and the answer is applied the
-  moment it arrives.
-* ``= 0``, lockstep: as fast as possible, but at each TOP the sim waits for
-  the step_command answering that TOP (up to ``command_timeout``, then it
-  applies the last good command and warns).
-
-See ``docs/ros_interface.md`` for the topics, parameters and services.
+Timing (``real_time_factor``): paced (``> 0``), each 1 ms boundary published at its
+absolute wall deadline, the tick leading to it computed ahead; or lockstep (``= 0``),
+as fast as possible but waiting at each TOP for its step_command.  See
+``docs/ros_interface.md`` for the timing, topics, parameters and services.
 """
 from __future__ import annotations
 
@@ -113,14 +103,11 @@ class SimNode(Node):
         self._push_phase = g("push_phase").value
         self._now = wall_clock
 
-        self._pub_hip = self.create_publisher(JointState, "hip_state", qos_profile("hip_state"))
-        self._pub_clock = self.create_publisher(Clock, "/clock", qos_profile("/clock"))
-        self._pub_top = self.create_publisher(JointState, "top", qos_profile("top"))
-        self._pub_status = self.create_publisher(DiagnosticStatus, "status", qos_profile("status"))
-        self._pub_markers = self.create_publisher(MarkerArray, "markers", qos_profile("markers"))
-        self._pub_pert = self.create_publisher(String, "perturbations", qos_profile("perturbations"))
-        self._pubs = (self._pub_hip, self._pub_clock, self._pub_top, self._pub_status,
-                      self._pub_markers, self._pub_pert)
+        self._pubs = tuple(self.create_publisher(msg_type, topic, qos_profile(topic)) for msg_type, topic in (
+            (JointState, "hip_state"), (Clock, "/clock"), (JointState, "top"),
+            (DiagnosticStatus, "status"), (MarkerArray, "markers"), (String, "perturbations")))
+        (self._pub_hip, self._pub_clock, self._pub_top, self._pub_status, self._pub_markers,
+         self._pub_pert) = self._pubs
         self.counts = {pub.topic_name: 0 for pub in self._pubs}
         self.create_subscription(JointState, "step_command", self._on_step_command,
                                  qos_profile("step_command"))
@@ -348,13 +335,10 @@ class SimNode(Node):
             if self.sim.fallen:
                 return self._reject("push ignored: the walker has fallen; call ~/reset")
             try:
-                if stamp_ns:
-                    at = (stamp_ns - self._base_ns) * 1e-9
-                    self.sim.schedule_push(v.x, at_time=max(at, self.sim.time), lateral=v.y)
-                elif self._push_phase >= 0.0:
-                    self.sim.schedule_push(v.x, at_phase=self._push_phase, lateral=v.y)
-                else:
-                    self.sim.schedule_push(v.x, at_time=self.sim.time, lateral=v.y)
+                when = ({"at_time": max((stamp_ns - self._base_ns) * 1e-9, self.sim.time)} if stamp_ns
+                        else {"at_phase": self._push_phase} if self._push_phase >= 0.0
+                        else {"at_time": self.sim.time})
+                self.sim.schedule_push(v.x, lateral=v.y, **when)
             except ValueError as e:
                 return self._reject(f"push ignored: {e}")
             self._cond.notify_all()
@@ -569,14 +553,15 @@ class SimNode(Node):
         """
         episode = self._episode
         ans = self._answers
+
+        def missing():
+            return f"no step_command for TOP {self.sim.step} within {self._timeout_ns * 1e-9:g} s"
         if not lockstep:
             waited = self._now() - ans.top_wall_ns
             if waited > self._timeout_ns and not ans.waiting_warned:
                 ans.waiting_warned = True
                 ans.timeouts += 1
-                self.get_logger().warning(
-                    f"no step_command for TOP {self.sim.step} within {self._timeout_ns * 1e-9:g} s; "
-                    f"keeping the previous action")
+                self.get_logger().warning(f"{missing()}; keeping the previous action")
                 if self._state == "walking":
                     self._set_state("waiting")
             until = (self._deadline(self.sim_time_ns // TICK_NS * TICK_NS + TICK_NS, self._rtf)
@@ -593,18 +578,14 @@ class SimNode(Node):
                 return False
             left = deadline - self._now()
             if left <= 0:
-                step = self.sim.step
                 action = ans.time_out()
                 if action is not None:
-                    self.get_logger().warning(
-                        f"no step_command for TOP {step} within {self._timeout_ns * 1e-9:g} s; "
-                        f"applying the last command")
+                    self.get_logger().warning(f"{missing()}; applying the last command")
                     self.sim.set_action(*action)
                     self._publish_status()
                     return True
-                self.get_logger().warning(
-                    f"no step_command for TOP {step} within {self._timeout_ns * 1e-9:g} s and no "
-                    f"previous command to apply; still waiting", throttle_duration_sec=10.0)
+                self.get_logger().warning(f"{missing()} and no previous command to apply; still "
+                                          f"waiting", throttle_duration_sec=10.0)
                 if self._state == "walking":
                     self._set_state("waiting")
                 deadline = self._now() + self._timeout_ns

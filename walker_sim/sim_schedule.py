@@ -2,16 +2,9 @@
 
 ``walker_sim.sim_node`` owns the timing (the loop thread, the condition it
 waits on, the clock) and the messages; the decisions are made here, so that
-they are tested without ROS:
-
-* :class:`Pacer`: the absolute wall deadline of each 1 ms boundary at a
-  factor of real time, re-anchored when the loop falls far behind;
-* :class:`TopAnswers`: the latest TOP and the command answering it: which
-  step_command applies, which is stale or refused and why, what a timeout
-  falls back on, and the command counters the status reports;
-* :class:`StartGate`: the start gate's decision (start, log the wait, or wait);
-* the status levels and texts of the node's states (:data:`LEVEL`, :func:`status_message`);
-* :data:`MARKERS` and :func:`markers_for`: the stick figure's markers.
+they are tested without ROS: the pacing deadlines (:class:`Pacer`), which
+step_command answers a TOP (:class:`TopAnswers`), the start gate
+(:class:`StartGate`), the status levels and texts and the stick figure's markers.
 """
 from __future__ import annotations
 
