@@ -12,6 +12,7 @@ Publishers are reliable keep_last(--pub-depth): the simulator's hip_state and
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -24,8 +25,14 @@ from ros_procs import Probe, Proc, exe, ros_env  # noqa: E402
 from bag_ros import matched, stop  # noqa: E402
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far (Linux)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def measure(rate: float, seconds: float, domain: int, pub_depth: int, workdir: Path,
-            run: int = 0) -> dict:
+            run: int = 0, tree: str = "") -> dict:
     import signal
 
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -41,7 +48,8 @@ def measure(rate: float, seconds: float, domain: int, pub_depth: int, workdir: P
     clks = [clock_cdr(i) for i in range(1000)]
     with Probe(domain, "bench_pub") as probe, \
             Proc([exe("walker_record"), "--output", bag, "--topics", "hip_state", "/clock",
-                  "--ros-args", "-r", "__ns:=/bench"], ros_env(domain, workdir),
+                  "--ros-args", "-r", "__ns:=/bench"],
+                 ros_env(domain, workdir, {"PYTHONPATH": tree} if tree else None),
                  workdir / f"rec_{run}.log") as rec:
         hip = probe.node.create_publisher(JointState, "/bench/hip_state", qos)
         clk = probe.node.create_publisher(Clock, "/clock", qos)
@@ -49,6 +57,7 @@ def measure(rate: float, seconds: float, domain: int, pub_depth: int, workdir: P
                        and hip.get_subscription_count() > 0 and clk.get_subscription_count() > 0,
                        30, "walker_record", procs=[rec])
         period = 2.0 / rate
+        cpu0 = cpu_seconds(rec.popen.pid)
         t0 = time.perf_counter()
         for i in range(n):
             hip.publish(hips[i % 1000])
@@ -57,11 +66,13 @@ def measure(rate: float, seconds: float, domain: int, pub_depth: int, workdir: P
                 time.sleep(ahead)
         dt = time.perf_counter() - t0
         _quiet_wait(lambda: read_bag(bag)[1].messages >= 2 * n, 15)   # lost ones never come
+        cpu = cpu_seconds(rec.popen.pid) - cpu0
         rc, _out = stop(rec, signal.SIGINT)
     _msgs, report = read_bag(bag)
     return {"target": rate, "published": 2 * n, "publish_rate": 2 * n / dt,
             "recorded": report.messages, "lost": 2 * n - report.messages, "rc": rc,
-            "per_topic": report.per_topic}
+            "per_topic": report.per_topic,
+            "cpu_us": cpu / max(1, report.messages) * 1e6}
 
 
 def _quiet_wait(cond, timeout: float) -> bool:
@@ -80,13 +91,24 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=5.0)
     p.add_argument("--pub-depth", type=int, default=1000)
     p.add_argument("--domain", type=int, default=59)
+    p.add_argument("--tree", action="append", default=[], metavar="DIR",
+                   help="run the recorder from this source tree (PYTHONPATH), e.g. an older "
+                        "revision from 'git archive REV walker_sim | tar -x -C DIR'; repeat "
+                        "to alternate (default: this checkout)")
+    p.add_argument("--repeat", type=int, default=1, help="rounds over the rates and trees")
     a = p.parse_args()
+    trees = a.tree or [""]
     with tempfile.TemporaryDirectory() as tmp:
-        for k, rate in enumerate(a.rates):
-            r = measure(rate, a.seconds, a.domain, a.pub_depth, Path(tmp), k)
-            print(f"target {r['target']:8.0f} msg/s  published {r['published']:7d} at "
-                  f"{r['publish_rate']:8.0f} msg/s  recorded {r['recorded']:7d}  lost {r['lost']:6d}"
-                  f"  (publisher depth {a.pub_depth}, recorder exit {r['rc']})", flush=True)
+        k = 0
+        for _round in range(a.repeat):
+            for rate in a.rates:
+                for tree in trees:
+                    k += 1
+                    r = measure(rate, a.seconds, a.domain, a.pub_depth, Path(tmp), k, tree)
+                    print(f"{tree or '.':>20} target {r['target']:6.0f} msg/s  published "
+                          f"{r['published']:7d} at {r['publish_rate']:6.0f} msg/s  recorded "
+                          f"{r['recorded']:7d}  lost {r['lost']:6d}  recorder CPU "
+                          f"{r['cpu_us']:5.1f} us/msg  (exit {r['rc']})", flush=True)
 
 
 if __name__ == "__main__":

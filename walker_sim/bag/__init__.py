@@ -1,17 +1,9 @@
-"""rosbag2-compatible MCAP bags on the ``mcap`` library: writing, tolerant reading, recovery.
+"""rosbag2-compatible MCAP bags on the ``mcap`` library (no rclpy).
 
-* :class:`BagWriter` writes ``<bag_dir>/<name>_0.mcap`` through
-  ``mcap.writer.Writer`` (profile ``ros2``, ``ros2msg`` schemas, ``cdr``
-  messages, zstd chunks flushed as they fill, summary with chunk and message
-  indexes, a ``rosbag2`` metadata record) and ``metadata.yaml`` version 9.
-* :class:`BagReader` / :func:`read_bag` read what is readable from a
-  truncated or corrupt bag (``mcap.stream_reader``) and report what was lost
-  (:class:`ReadReport`).
-* :func:`recover_bag` rebuilds a complete bag after the recorder was killed.
-* :func:`message_definition` gives the schema text and RIHS01 hash that
-  rosbag2 records for a type (parsed by ``rosbags``).
-
-No rclpy here.
+:class:`BagWriter` writes them, :class:`BagReader` / :func:`read_bag` read
+what is readable of a damaged one and say what was lost (:class:`ReadReport`),
+:func:`recover_bag` rebuilds one whose recorder was killed, and
+:func:`message_definition` gives a type's schema text and RIHS01 hash.
 """
 from .errors import (BagError, BagExistsError, BagNotFoundError, BagUnreadableError,
                      MessageDefinitionNotFoundError, UnknownTopicError)

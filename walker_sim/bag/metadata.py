@@ -1,11 +1,8 @@
-"""rosbag2 ``metadata.yaml`` (version 9) and QoS profiles in its YAML form (no rclpy).
+"""rosbag2 ``metadata.yaml`` (version 9) and QoS profiles as version 9 writes them (no rclpy).
 
-A QoS profile is a dict with the keys rosbag2 writes in version 9: ``history``
-(keep_last, keep_all, ...), ``depth``, ``reliability`` (reliable,
-best_effort, ...), ``durability`` (volatile, transient_local, ...),
-``deadline``, ``lifespan`` and ``liveliness_lease_duration`` as ``{sec, nsec}``
-(infinite: ``RMW_DURATION_INFINITE``), ``liveliness`` and
-``avoid_ros_namespace_conventions``.
+A QoS profile is a dict: ``history``, ``depth``, ``reliability``, ``durability``,
+``liveliness``, ``avoid_ros_namespace_conventions`` and ``deadline``, ``lifespan``,
+``liveliness_lease_duration`` as ``{sec, nsec}`` (infinite: ``RMW_DURATION_INFINITE``).
 """
 from __future__ import annotations
 
@@ -44,12 +41,8 @@ def dump_qos_profiles(profiles: list) -> str:
 
 
 def load_qos_profiles(text) -> list:
-    """Inverse of :func:`dump_qos_profiles`; also accepts an already-parsed list."""
-    if not text:
-        return []
-    if isinstance(text, list):
-        return text
-    out = yaml.safe_load(text)
+    """Inverse of :func:`dump_qos_profiles`."""
+    out = yaml.safe_load(text) if text else []
     return out if isinstance(out, list) else []
 
 

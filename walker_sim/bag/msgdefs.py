@@ -1,22 +1,13 @@
 """Message definitions as rosbag2 stores them: ``ros2msg`` schema text and RIHS01 hash.
 
-rosbag2 (``LocalMessageDefinitionSource``) writes, for a type such as
-``sensor_msgs/msg/JointState``, the installed ``JointState.msg`` verbatim, then
-for each dependency, depth first, in sorted order and each only once, a line
-of 80 ``=``, a line ``MSG: pkg/Type`` and that type's file.
-
-``rosbags`` parses the files (``get_types_from_msg``: which fields name other
-types, package-less names resolved).  The RIHS01 hash is the one rosidl
-installed next to the ``.msg`` (``<Type>.json``, what rosbag2 records from the
-type support); only a type without one is hashed by rosbags
-(``Typestore.hash_rihs01``), which gets ``char`` fields wrong (it hashes them
-as IDL ``char``, rosidl as ``uint8``: ``std_msgs/msg/Char``).  rosbags'
-``generate_msgdef`` is not used for the text: it drops comments and default
-values, omits the blank line before each delimiter and orders dependencies by
-field, where rosbag2 copies the files and sorts.  ``test_bag`` shows both cases.
-
-Files are found with ``ament_index_python`` (so ``AMENT_PREFIX_PATH`` must be
-set), falling back to ``<sys.prefix>/share``.  No rclpy is needed.
+rosbag2 writes the installed ``.msg`` verbatim, then for each dependency
+(depth first, sorted, once each) a line of 80 ``=``, ``MSG: pkg/Type`` and its
+file; ``rosbags`` (``get_types_from_msg``) finds the dependencies.  rosbags'
+``generate_msgdef`` is not used: it drops comments and defaults and orders
+by field.  The hash is rosidl's (``<Type>.json`` beside the ``.msg``); only a
+type without one is hashed by ``Typestore.hash_rihs01``, which gets ``char``
+wrong (``std_msgs/msg/Char``).  ``test_bag`` shows both cases.  Files are found
+with ``ament_index_python`` (``AMENT_PREFIX_PATH``), then ``<sys.prefix>/share``.
 """
 from __future__ import annotations
 

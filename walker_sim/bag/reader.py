@@ -1,21 +1,13 @@
 """Tolerant reading of a rosbag2 MCAP bag that may be truncated or corrupt.
 
-:class:`BagReader` reads the data section in file order (the order in which
-the recorder received the messages) with ``mcap.stream_reader.StreamReader``,
-which yields every complete record and raises where the file is cut or its
-framing is broken.  Chunks come out whole (``emit_chunks``) and are opened one
-at a time (``breakup_chunk`` with CRC check), so that
-
-* a chunk whose data does not decompress or whose CRC is wrong is skipped, and
-  the message indexes that follow it say how many messages it held;
-* where the framing itself is broken (a damaged length, a file cut in the
-  middle of a record) the reader looks for the next chunk that decompresses
-  with a matching CRC and goes on from there with a new StreamReader;
-* a summary whose CRC holds (read with ``mcap.reader.SeekingReader``), or
-  ``metadata.yaml``, gives the expected number of messages per topic, so the
-  report can say exactly what was lost.
-
-Nothing here raises on damage: it is recorded in :class:`ReadReport`.
+``mcap.stream_reader.StreamReader`` reads the data section in file order
+(receive order) and raises where the file is cut or its framing is broken.
+Chunks are opened one at a time (``breakup_chunk`` with CRC check): a chunk
+that does not decompress or check is skipped and the message indexes after it
+count its messages; past broken framing the reader goes on from the next chunk
+that checks.  An intact summary (or ``metadata.yaml``) gives the expected
+counts per topic, so :class:`ReadReport` says what was lost.  Nothing here
+raises on damage.
 """
 from __future__ import annotations
 
@@ -187,22 +179,25 @@ class BagReader:
             if not self.channels:      # no summary: the channels are in the chunks
                 for _ in self.raw_messages():
                     pass
-        out = {}
-        for cid, ch in sorted(self.channels.items()):
-            sch = self.schemas.get(ch.schema_id)
-            type_hash = ch.metadata.get("topic_type_hash", "")
-            try:
-                definition = sch and MessageDefinition(sch.name, sch.encoding, sch.data.decode(),
-                                                       type_hash)
-            except UnicodeDecodeError:
-                definition = None
-            try:
-                qos = load_qos_profiles(ch.metadata.get("offered_qos_profiles", ""))
-            except Exception:   # yaml errors of a damaged record
-                qos = []
-            out[ch.topic] = TopicInfo(ch.topic, self._type_of(ch), cid, qos, type_hash,
-                                      definition or None)
-        return out
+        return {ch.topic: TopicInfo(ch.topic, self._type_of(ch), cid, self.qos_of(ch),
+                                    ch.metadata.get("topic_type_hash", ""), self.definition_of(ch))
+                for cid, ch in sorted(self.channels.items())}
+
+    def definition_of(self, channel) -> MessageDefinition | None:
+        """The recorded schema of a channel (None if its record is lost or unreadable)."""
+        sch = self.schemas.get(channel.schema_id)
+        try:
+            return sch and MessageDefinition(sch.name, sch.encoding, sch.data.decode(),
+                                             channel.metadata.get("topic_type_hash", ""))
+        except UnicodeDecodeError:
+            return None
+
+    @staticmethod
+    def qos_of(channel) -> list:
+        try:
+            return load_qos_profiles(channel.metadata.get("offered_qos_profiles", ""))
+        except Exception:   # yaml errors of a damaged record
+            return []
 
     def messages(self, topics=None):
         """Yield :class:`BagMessage` for ``topics`` (names; default all) in file order."""
@@ -380,8 +375,7 @@ class BagReader:
         return nxt
 
     def _resync(self, f, pos: int, limit: int) -> int | None:
-        """Offset of the next chunk at or after ``pos`` that decompresses with a good CRC:
-        from the chunk indexes of an intact summary, else by looking for the chunk opcode."""
+        """Offset of the next chunk at or after ``pos`` that decompresses with a good CRC."""
         def good_chunk_at(off: int) -> bool:
             try:
                 f.seek(off)
@@ -393,11 +387,6 @@ class BagReader:
             except (StopIteration, *DAMAGE_ERRORS):
                 return False
 
-        known = sorted(ci.chunk_start_offset for ci in (self._summary.chunk_indexes
-                                                        if self._summary else []))
-        for off in known:
-            if off >= pos and good_chunk_at(off):
-                return off
         with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
             while (pos := mm.find(bytes([Opcode.CHUNK]), pos, limit)) >= 0:
                 if good_chunk_at(pos):

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import BagUnreadableError, MessageDefinitionNotFoundError
-from .metadata import METADATA_FILE, load_qos_profiles, write_metadata_yaml
-from .msgdefs import MessageDefinition, message_definition
+from .metadata import METADATA_FILE, write_metadata_yaml
+from .msgdefs import message_definition
 from .reader import BagReader, ReadReport, resolve_bag
 from .writer import DEFAULT_CHUNK_SIZE, BagWriter
 
@@ -58,19 +58,12 @@ def _free_name(path: Path) -> Path:
 def _add_topic(writer: BagWriter, reader: BagReader, cid: int) -> int:
     """Add channel ``cid`` of the damaged file to ``writer`` with its recorded schema and QoS."""
     ch = reader.channels[cid]
-    sch = reader.schemas.get(ch.schema_id)
-    if sch is not None:
-        definition = MessageDefinition(sch.name, sch.encoding, sch.data.decode("utf-8", "replace"),
-                                       ch.metadata.get("topic_type_hash", ""))
-    elif reader.type_from_metadata(ch.topic):   # schema record lost: look the type up again
+    definition = reader.definition_of(ch)
+    if definition is None and reader.type_from_metadata(ch.topic):   # schema lost: look it up
         definition = message_definition(reader.type_from_metadata(ch.topic))
-    else:
+    if definition is None:
         raise MessageDefinitionNotFoundError(f"the schema of {ch.topic} is lost")
-    try:
-        qos = load_qos_profiles(ch.metadata.get("offered_qos_profiles", ""))
-    except Exception:   # yaml errors of a damaged record
-        qos = []
-    return writer.add_topic(ch.topic, definition.type_name, qos, definition=definition)
+    return writer.add_topic(ch.topic, definition.type_name, reader.qos_of(ch), definition=definition)
 
 
 def recover_bag(bag, *, force: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZE) -> RecoveryReport:

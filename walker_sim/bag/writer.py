@@ -1,18 +1,12 @@
 """BagWriter: a rosbag2 bag directory, its ``.mcap`` written by ``mcap.writer.Writer``.
 
-``<bag_dir>/<bag_dir name>_0.mcap`` holds the Header (profile ``ros2``), zstd
-chunks each followed by its message indexes, the ``rosbag2`` metadata record,
-DataEnd (data CRC) and the summary (schemas, channels, statistics, chunk and
-metadata indexes, summary offsets).  The library puts a topic's Schema and
-Channel records into the chunk that is open when the topic is added.
-
-This class decides where chunks end: before a message that would take the
-chunk past ``chunk_size`` (so a larger message gets a chunk of its own, still
-with its message index, rosbag2#2040), when the chunk is full, or when the
-recorder calls :meth:`flush`.  Each end is ``Writer.flush()``, which writes
-the chunk and its indexes and flushes the file, so a finished chunk is in the
-kernel at once: after SIGKILL the ``.mcap`` is readable up to its last
-finished chunk and :func:`walker_sim.bag.recover_bag` restores the rest.
+The library writes the Header (profile ``ros2``), zstd chunks with their
+message indexes, the ``rosbag2`` metadata record, DataEnd and the summary.
+This class ends each chunk (``Writer.flush()``, which also flushes the file,
+so a finished chunk is in the kernel at once): before a message that would
+take it past ``chunk_size`` (a larger message gets an indexed chunk of its
+own, rosbag2#2040), when it is full, or on :meth:`flush`.  After SIGKILL the
+file is readable up to its last finished chunk; :func:`recover_bag` does the rest.
 """
 from __future__ import annotations
 
@@ -32,8 +26,6 @@ from .msgdefs import MessageDefinition, message_definition, normalize_type_name
 
 DEFAULT_CHUNK_SIZE = 32 * 1024   # bytes of uncompressed records per chunk
 LIBRARY = f"dp_walker walker_sim.bag ({LIBRARY_IDENTIFIER})"
-COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "": CompressionType.NONE,
-               "none": CompressionType.NONE}
 _NO_TIME = (1 << 64) - 1
 
 
@@ -56,43 +48,27 @@ class _Topic:
     qos: list
     count: int = 0
 
-    @property
-    def type_name(self) -> str:
-        return self.definition.type_name
-
 
 class BagWriter:
-    """Write a rosbag2 (metadata version 9, storage ``mcap``) bag directory.
+    """Write a rosbag2 (metadata version 9, storage ``mcap``) bag directory::
 
-    Use as a context manager; ``close`` (or leaving the ``with`` block, also on
-    an exception) finalizes the summary and ``metadata.yaml``::
-
-        with BagWriter("bags/run1") as bag:
+        with BagWriter("bags/run1") as bag:   # close() finalizes summary and metadata.yaml
             cid = bag.add_topic("/hip_state", "sensor_msgs/msg/JointState")
             bag.write(cid, cdr_bytes, log_time_ns, publish_time_ns)
 
-    Args:
-        bag_dir: the bag directory; created if missing.  It must not already
-            hold the target ``.mcap`` or a ``metadata.yaml``.
-        chunk_size: bytes of uncompressed records per chunk (>= 1024).  A
-            chunk goes to disk as soon as it is full; after SIGKILL at most the
-            open chunk is lost.
-        compression: ``"zstd"`` (default) or ``""`` for uncompressed chunks.
-        custom_data: ``custom_data`` mapping (str -> str) of ``metadata.yaml``.
-        file_name: the ``.mcap`` name recorded in the metadata (default
-            ``<bag_dir name>_0.mcap``).
-        write_path: where the bytes go, if not ``bag_dir/file_name`` (used by
-            recovery to write next to the damaged file first).
-        metadata_file: write ``metadata.yaml`` on close (default True).
+    ``chunk_size``: uncompressed bytes per chunk (>= 1024); after SIGKILL at
+    most the open chunk is lost (chunks are zstd-compressed).
+    ``custom_data``: str -> str mapping for ``metadata.yaml``.  ``file_name``
+    (default ``<bag_dir name>_0.mcap``), ``write_path`` (where the bytes go
+    instead, for recovery) and ``metadata_file`` (write ``metadata.yaml`` on close).
+    The bag directory must not already hold the ``.mcap`` or a ``metadata.yaml``.
     """
 
-    def __init__(self, bag_dir, chunk_size: int = DEFAULT_CHUNK_SIZE, compression: str = "zstd", *,
+    def __init__(self, bag_dir, chunk_size: int = DEFAULT_CHUNK_SIZE, *,
                  custom_data: dict | None = None, file_name: str | None = None, write_path=None,
                  metadata_file: bool = True):
         if int(chunk_size) < 1024:
             raise ValueError(f"chunk_size must be >= 1024 bytes, got {chunk_size!r}")
-        if compression not in COMPRESSION:
-            raise ValueError(f"compression must be one of {sorted(COMPRESSION)}, got {compression!r}")
         self.chunk_size = int(chunk_size)
         self.custom_data = dict(custom_data or {})
         self.bag_dir = Path(bag_dir)
@@ -109,7 +85,7 @@ class BagWriter:
             raise BagExistsError(f"{self.mcap_path} exists: choose a new bag directory "
                                  f"or move the old bag away") from None
         # the library never ends a chunk by itself: write() and flush() do
-        self._mcap = Writer(self._file, chunk_size=1 << 62, compression=COMPRESSION[compression],
+        self._mcap = Writer(self._file, chunk_size=1 << 62, compression=CompressionType.ZSTD,
                             enable_data_crcs=True)
         self._add = self._mcap.add_message
         self._mcap.start(profile="ros2", library=LIBRARY)
@@ -152,18 +128,17 @@ class BagWriter:
 
     def add_topic(self, name: str, type_name: str, offered_qos_profiles=None, *,
                   definition: MessageDefinition | None = None) -> int:
-        """Register a topic; returns its channel id (also accepted by :meth:`write`).
+        """Register a topic (again: the same id); returns its channel id.
 
-        ``offered_qos_profiles``: list of QoS dicts (see :mod:`.metadata`);
-        default one reliable, volatile, keep_last(10) profile.  ``definition``
-        overrides the schema lookup (recovery passes the recorded one).
-        Adding a topic again with the same type returns the existing id.
+        ``offered_qos_profiles``: QoS dicts (:mod:`.metadata`; default one
+        reliable, volatile, keep_last(10)); ``definition`` overrides the lookup.
         """
         self._check_open()
         if name in self._topics:
             t = self._topics[name]
-            if t.type_name != normalize_type_name(type_name):
-                raise ValueError(f"topic {name!r} was added as {t.type_name}, not {type_name}")
+            if t.definition.type_name != normalize_type_name(type_name):
+                raise ValueError(f"topic {name!r} was added as {t.definition.type_name}, "
+                                 f"not {type_name}")
             return t.id
         d = definition or message_definition(type_name)
         qos = list(offered_qos_profiles) if offered_qos_profiles is not None else [qos_profile()]
@@ -182,12 +157,9 @@ class BagWriter:
 
     def write(self, topic, data, log_time_ns: int, publish_time_ns: int | None = None,
               sequence: int | None = None) -> None:
-        """Append one CDR message.  ``topic``: name or id from :meth:`add_topic`.
-
-        ``log_time_ns``: receive time; ``publish_time_ns``: source time
-        (default: the receive time); both integer nanoseconds.  ``sequence``:
-        the publisher's sequence number (default: a count per topic).
-        """
+        """Append one CDR message to ``topic`` (name or id).  Times in integer ns:
+        receive time, source time (default: the receive time); ``sequence``
+        default: a count per topic."""
         self.write_many(topic, ((data, log_time_ns, publish_time_ns, sequence),))
 
     def write_many(self, topic, rows) -> None:
@@ -228,7 +200,7 @@ class BagWriter:
 
     def metadata(self) -> dict:
         """The ``rosbag2_bagfile_information`` mapping for what was written so far."""
-        topics = [{"name": t.name, "type": t.type_name, "offered_qos_profiles": t.qos,
+        topics = [{"name": t.name, "type": t.definition.type_name, "offered_qos_profiles": t.qos,
                    "type_description_hash": t.definition.type_hash, "message_count": t.count}
                   for t in self._topics.values()]
         return bag_metadata(relative_path=self.file_name, topics=topics,
