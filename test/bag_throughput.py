@@ -7,7 +7,9 @@ For each RATE (messages per second, hip_state and /clock half each, default
 Clock messages for --seconds, paced, while a walker_record subprocess records
 them; it prints the rate reached and how many messages the bag lacks.
 Publishers are reliable keep_last(--pub-depth): the simulator's hip_state and
-/clock use depth 1000.
+/clock use depth 1000.  ``--tree DIR`` (repeatable) runs the recorder from
+another source tree, e.g. an older revision, alternating with the others;
+each line also gives the recorder's CPU time per message recorded.
 """
 from __future__ import annotations
 
