@@ -127,13 +127,10 @@ def analyse(segments: list, steps: list, leg_length: float,
             out.append(seg)
             continue
         rates = [steps[k].pitch_rate for k in range(s, e + 1)]
-        within = [abs(r - seg.desired_rate) <= tolerance for r in rates]
-        j = None
-        for k in range(len(rates) - 1, -1, -1):
-            if not within[k]:
-                break
-            j = k
-        settled = j is not None
+        # j: the first TOP from which every pitch rate stays within tolerance
+        j = next((k + 1 for k in reversed(range(len(rates)))
+                  if not abs(rates[k] - seg.desired_rate) <= tolerance), 0)
+        settled = j < len(rates)
         first = s + (j if settled else 0)
         first = min(first, e - 1)                    # at least one step to average over
         dist = 0.0
@@ -162,13 +159,11 @@ def format_table(segments: list) -> str:
     rows = [head, "|---:|---:|---:|---:|---:|---:|---:|"]
     for seg in segments:
         r = seg.result
-        if not r.get("complete"):
-            rows.append(f"| {seg.start_s:g} | {seg.v:g} | {seg.speed:.3f} | {seg.desired_rate:.3f} "
-                        f"| - | - | - |")
-            continue
-        settle = str(r["steps_to_settle"]) if r["settled"] else "not settled"
+        results = ("-", "-", "-") if not r.get("complete") else (
+            f"{r['final_top_rate']:.3f}", str(r["steps_to_settle"]) if r["settled"] else "not settled",
+            f"{r['mean_speed']:.3f}")
         rows.append(f"| {seg.start_s:g} | {seg.v:g} | {seg.speed:.3f} | {seg.desired_rate:.3f} | "
-                    f"{r['final_top_rate']:.3f} | {settle} | {r['mean_speed']:.3f} |")
+                    + " | ".join(results) + " |")
     return "\n".join(rows)
 
 
@@ -390,8 +385,19 @@ class Run:
 
 
 def _step_time_predictor(sim_model: str, leg_length: float):
-    """``f(step) -> step time (s) or None if it falls``: one step of the model's 1 ms simulator
-    from the Step's TOP under its commanded actions."""
+    """``f(step) -> step time (s) or None if it falls``: the model's step map for a commanded Step.
+
+    Planar: the closed-form step map (the demo must answer within the step).  The other
+    bodies: one step of the model's 1 ms simulator (their vectorised step maps cost ~0.1 s a call).
+    """
+    if sim_model == "planar":
+        from walker_sim.models.planar import PlanarParams, step_map
+        pp = PlanarParams(leg_length=leg_length)
+
+        def planar_time(st):
+            r = step_map(st.pitch_rate, st.step_angle, st.ankle_torque, pp)
+            return None if r.fell[()] else float(r.step_time)
+        return planar_time
     from walker_sim.simulator import simulator_class
     sim_class = simulator_class(sim_model)
     params = sim_class.hooks_class.params_type(leg_length=leg_length)

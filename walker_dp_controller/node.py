@@ -180,8 +180,7 @@ class DpControllerNode(Node):
             acts = law.lookup(state)
             names, pos, eff = wire.step_command_values(
                 float(acts["step_angle"]), float(acts["ankle_torque"]), top.step,
-                torso_target=float(acts["torso_target"]) if "torso_target" in acts else 0.0,
-                step_roll=float(acts["step_roll"]) if "step_roll" in acts else 0.0)
+                float(acts.get("torso_target", 0.0)), float(acts.get("step_roll", 0.0)))
         m = self._cmd
         m.header.stamp = msg.header.stamp
         m.name, m.position, m.effort = list(names), pos, eff
@@ -198,9 +197,8 @@ class DpControllerNode(Node):
                 f"walking at the slowest {self.model} policy", throttle_duration_sec=1.0)
         if act.start:
             names, pos, eff = wire.start_command_values()
-            m = JointState()
+            m = JointState(name=names, position=pos, effort=eff)
             m.header.stamp = self.get_clock().now().to_msg()
-            m.name, m.position, m.effort = names, pos, eff
             self._pub_cmd.publish(m)
             self.get_logger().info(f"cmd_vel {speed:g} m/s: start walking from standing")
         if act.switch:

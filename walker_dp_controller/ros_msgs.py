@@ -56,22 +56,12 @@ def active_policy_json(policy, index: int, commanded_speed: float) -> str:
     ``top_pitch_rate`` (rad/s, its equilibrium TOP pitch rate: the desired
     TOP pitch rate), ``step_angle`` (rad) and ``ankle_torque`` (N m) at
     equilibrium (the torso models add ``torso_angle``, rad, the equilibrium
-    torso target; the roll set adds ``step_roll``, rad), ``commanded_speed`` (m/s, as received; null before any
-    cmd_vel), ``index`` and ``model``.
+    torso target; the roll set adds ``step_roll``, rad), ``commanded_speed``
+    (m/s, as received; null before any cmd_vel), ``index`` and ``model``.
     """
     eq = policy.equilibrium
-    body = {
-        "v": float(policy.v),
-        "forward_speed": float(eq["forward_speed"]),
-        "top_pitch_rate": float(eq["top_pitch_rate"]),
-        "step_angle": float(eq["step_angle"]),
-        "ankle_torque": float(eq["ankle_torque"]),
-        "commanded_speed": None if commanded_speed is None else float(commanded_speed),
-        "index": int(index),
-        "model": policy.model,
-    }
-    if "torso_angle" in eq:
-        body["torso_angle"] = float(eq["torso_angle"])   # rad, equilibrium torso target
-    if "step_roll" in eq:
-        body["step_roll"] = float(eq["step_roll"])       # rad, equilibrium lateral placement
+    body = {k: float(eq[k]) for k in ("forward_speed", "top_pitch_rate", "step_angle", "ankle_torque")}
+    body.update({k: float(eq[k]) for k in ("torso_angle", "step_roll") if k in eq})
+    body.update(v=float(policy.v), index=int(index), model=policy.model,
+                commanded_speed=None if commanded_speed is None else float(commanded_speed))
     return json.dumps(body, sort_keys=True)

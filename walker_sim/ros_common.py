@@ -78,15 +78,10 @@ def subscribed_to_all(node: Node, publishers) -> list:
     """
     if not all(pub.get_subscription_count() > 0 for pub in publishers):
         return []
-    me = (node.get_namespace(), node.get_name())
-    common = None
-    for pub in publishers:
-        subs = {(i.node_namespace, i.node_name) for i in
-                node.get_subscriptions_info_by_topic(pub.topic_name)
-                if i.node_name != UNKNOWN_NODE} - {me}
-        common = subs if common is None else common & subs
-        if not common:
-            return []
+    common = set.intersection(*({(i.node_namespace, i.node_name) for i in
+                                 node.get_subscriptions_info_by_topic(pub.topic_name)
+                                 if i.node_name != UNKNOWN_NODE} for pub in publishers))
+    common.discard((node.get_namespace(), node.get_name()))
     return [ns.rstrip("/") + "/" + name for ns, name in sorted(common)]
 
 

@@ -42,7 +42,7 @@ from . import perturbations as pert
 from . import ros_msgs, walkers
 from .ros_common import declare, qos_profile, run_node, subscribed_to_all
 from .sim_schedule import LEVEL, STALE, Pacer, StartGate, TopAnswers, markers_for, status_message
-from .simulator import TICK_NS, Simulator, simulator_class, simulator_for
+from .simulator import TICK_NS, simulator_class, simulator_for
 from .standing_table import TorqueTable
 
 _LEVEL = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}
@@ -61,8 +61,7 @@ class ConfigError(Exception):
 class SimNode(Node):
     """The walker simulator node; ``start()`` runs the loop thread, ``stop()`` ends it."""
 
-    def __init__(self, simulator: Simulator | None = None, *, node_name: str = "walker_sim",
-                 wall_clock=time.monotonic_ns, **kwargs):
+    def __init__(self, *, node_name: str = "walker_sim", wall_clock=time.monotonic_ns, **kwargs):
         super().__init__(node_name, **kwargs)
         self.model = declare(self, "model", "planar", "walker model to simulate: planar (compass "
                              "gait), torso (with a torso) or roll (3D compass gait with roll)",
@@ -71,20 +70,12 @@ class SimNode(Node):
             raise ConfigError(f"model {self.model!r} is not supported; "
                               f"available: {', '.join(walkers.bodies())}")
         self.fields = walkers.ros_fields(self.model)       # the body's ROS entries
-        sim_cls = simulator_class(self.model)
-        self.hooks = sim_cls.hooks_class                  # what the body can do
-        if simulator is not None and not isinstance(simulator, sim_cls):
-            raise ConfigError(f"model {self.model!r} needs a {sim_cls.__name__}, "
-                              f"got a {type(simulator).__name__}")
-        p = simulator.params if simulator is not None else self.hooks.params_type()
+        self.hooks = simulator_class(self.model).hooks_class     # what the body can do
+        p = self.hooks.params_type()
         self._declare(p)
         g = self.get_parameter
         self.perturbations = self._read_perturbations()
-        if simulator is None:
-            p = self.perturbations.sim_params(p)      # model mismatch: the simulated walker
-        elif not self.perturbations.mismatch.is_nominal:
-            raise ConfigError("the mismatch scales apply to the simulator the node builds; "
-                              "pass ModelMismatch(...).apply(params) to the simulator given instead")
+        p = self.perturbations.sim_params(p)      # model mismatch: the simulated walker
         self._rtf = g("real_time_factor").value
         self._lockstep_max = g("lockstep_max_factor").value
         self._initial_rate = g("initial_pitch_rate").value
@@ -94,12 +85,9 @@ class SimNode(Node):
         self._marker_period_ns = int(round(1e9 / marker_rate)) if marker_rate > 0 else 0
         self._wait_for = g("wait_for_subscribers").value
         self._initial = {n: g(n).value for n in self.fields.initial}   # TOP 0 beyond the rate
-        if simulator is not None:
-            self.sim = simulator
-        else:
-            terrain = self.perturbations.terrain
-            self.sim = simulator_for(self.model, p, initial_pitch_rate=self._initial_rate,
-                                     terrain=None if terrain.is_flat else terrain, **self._initial)
+        terrain = self.perturbations.terrain
+        self.sim = simulator_for(self.model, p, initial_pitch_rate=self._initial_rate,
+                                 terrain=None if terrain.is_flat else terrain, **self._initial)
         self._push_phase = g("push_phase").value
         self._now = wall_clock
 
