@@ -8,9 +8,7 @@ Receiving is the bottleneck in rclpy, so the node does not use an executor:
 one wait set holds every subscription, and each time it wakes the recorder
 takes *all* waiting messages of every ready subscription (``take_message``
 in a loop) and hands each subscription's batch to
-:class:`walker_sim.bag.BagWriter` in one ``write_many`` call; after a wake
-that took messages it sleeps ``BATCH_WAIT`` (2 ms) so that the next wake finds
-a batch rather than one message.  (The
+:class:`walker_sim.bag.BagWriter` in one ``write_many`` call.  (The
 ``EventsExecutor`` is faster than the SingleThreadedExecutor, but on Jazzy it
 cannot deliver the message info that holds the two timestamps.)
 
@@ -69,7 +67,6 @@ DEFAULT_FLUSH_INTERVAL = 0.25   # s of wall time a message may wait in the open 
 DISCOVERY_PERIOD = 0.5          # s between graph queries for topics of unknown type
 MATCH_PERIOD = 0.1              # s between checks of each subscription's publisher count
 WAIT_TIMEOUT_NS = 50_000_000    # wait-set timeout: how quickly a signal is noticed
-BATCH_WAIT = 0.002              # s to let messages queue up after a wake that took some
 
 
 def message_class(type_name: str):
@@ -256,8 +253,6 @@ class Recorder(Node):
         for e in self.entries:
             if e.sub.handle.pointer in ready:
                 n += self.drain(e)
-        if n:
-            time.sleep(BATCH_WAIT)   # bigger batches: fewer wakes and writer calls per message
         return n
 
     def drain_all(self) -> int:
