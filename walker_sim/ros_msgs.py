@@ -156,9 +156,8 @@ def top_values(step: int, pitch_rate: float, extra=None, names=TOP_JOINTS) -> tu
     """
     pos, vel = [0.0, float(step)], [float(pitch_rate), 0.0]
     if extra is not None:
-        angle, rate = extra
-        pos.append(float(angle))
-        vel.append(float(rate))
+        pos.append(float(extra[0]))
+        vel.append(float(extra[1]))
     return tuple(names), pos, vel
 
 
