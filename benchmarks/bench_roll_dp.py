@@ -95,7 +95,7 @@ def main(argv=None):
     table = rp.build_roll_table(p, g, workers=args.workers)
     table_s = time.perf_counter() - t0
     table_cpu = cpu_seconds() - c0
-    pols, tm = design_library(rp.RollProblem(p, g), rp.ROLL_VELOCITIES, table=table, workers=args.workers)
+    pols, tm = design_library(rp.RollProblem(p, g), rp.VELOCITIES, table=table, workers=args.workers)
     total = time.perf_counter() - t0
     cpu = cpu_seconds() - c0
     prof = table.profile

@@ -23,7 +23,7 @@ from walker_sim.models import torso
 from walker_sim.models.torso import TorsoParams
 from walker_sim.simulator import TorsoSimulator
 from walker_dp_controller.design import design_libraries
-from walker_dp_controller.problems.torso import TORSO_VELOCITIES, TorsoGridSpec, TorsoProblem, build_torso_table
+from walker_dp_controller.problems.torso import VELOCITIES, TorsoGridSpec, TorsoProblem, build_torso_table
 
 
 def peak_rss_mib() -> float:
@@ -71,7 +71,7 @@ def main(argv=None):
     table_s = time.perf_counter() - t0
     prof = dict(torso.PROFILE)
     ((pt, tt), (pv, tv)), _ = design_libraries([TorsoProblem(p, g), TorsoProblem(p, g, vertical=True)],
-                                               TORSO_VELOCITIES, table=table)
+                                               VELOCITIES, table=table)
     tt["table_seconds"] = table_s
     total = time.perf_counter() - t0
     cpu = time.process_time() - c0

@@ -9,13 +9,13 @@ from walker_sim import walkers
 from walker_sim.models import torso
 from walker_dp_controller.analysis.torso import torso_use
 from walker_dp_controller.cli_support import load_library
+from walker_dp_controller.closed_loop import run_schedule
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import INDEX_NAME
 from walker_dp_controller.problems import torso as tp
 from walker_dp_controller.problems.base import PLANAR_KEYS
 from walker_dp_controller.problems import module_of
-from walker_dp_controller.problems.torso import (TORSO_VELOCITIES, TorsoGridSpec, clip_action,
-                                                 run_torso_schedule)
+from walker_dp_controller.problems.torso import VELOCITIES, TorsoGridSpec, clip_action
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +30,7 @@ def test_shipped_directories_are_complete_and_small():
         assert d.name == model.replace("-", "_")
         index = json.loads((d / INDEX_NAME).read_text())
         assert index["model"] == model
-        assert [e["v"] for e in index["policies"]] == sorted(TORSO_VELOCITIES)
+        assert [e["v"] for e in index["policies"]] == sorted(VELOCITIES)
         total += sum(f.stat().st_size for f in d.iterdir())
     assert total < 500_000
 
@@ -51,7 +51,7 @@ def _rows(lib):
 def test_equilibria_rows_have_the_planar_keys_and_torso_angle(libs):
     for lib in libs:
         rows = _rows(lib)
-        assert len(rows) == len(TORSO_VELOCITIES)
+        assert len(rows) == len(VELOCITIES)
         for r in rows:
             assert set(r) == {"v", *PLANAR_KEYS, "torso_angle"}
             assert 0 < r["top_pitch_rate"] < 3 and 0 < r["step_angle"] < 1 and abs(r["ankle_torque"]) <= 1
@@ -113,7 +113,7 @@ def test_models_are_listed_once():
 
 
 def test_closed_loop_from_standing_reaches_the_equilibrium_and_uses_the_torso(libs):
-    run = run_torso_schedule(libs[0], (5.0, 1.0), hold=5.0)
+    run = run_schedule(libs[0], (5.0, 1.0), hold=5.0)
     assert not run.fell
     eq5 = libs[0].by_v(5.0).equilibrium
     first = run.top_time < 5.0

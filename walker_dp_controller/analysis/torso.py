@@ -17,9 +17,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..cli_support import load_library  # noqa: E402
-from ..closed_loop import format_settle_table, settle_table  # noqa: E402
-from .planar import fig_schedule  # noqa: E402
-from ..problems.torso import FIG9_HOLD, FIG9_SCHEDULE, FIG11_HOLD, FIG11_SCHEDULE, run_torso_schedule  # noqa: E402
+from ..closed_loop import format_settle_table, run_schedule, settle_table  # noqa: E402
+from .planar import fig_schedule, save_figure  # noqa: E402
+from ..problems.torso import FIG9_HOLD, FIG9_SCHEDULE, FIG11_HOLD, FIG11_SCHEDULE  # noqa: E402
 
 
 def _eq_arrays(lib):
@@ -52,14 +52,10 @@ def fig_steady_commands(lib_torso, lib_vertical, path, paper_v_max: float = 10.0
     ax.set_xlabel("steady-state TOP pitch angular velocity (rad/s)")
     ax.set_ylabel("command")
     ax.set_title("Fig. 10: steady-state commands, torso used (thick) vs held vertical (thin)")
-    ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
     ax.text(0.99, 0.02, f"open markers: v > {paper_v_max:g} m/s (beyond the paper's set)",
             transform=ax.transAxes, ha="right", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 110)
 
 
 def torso_figures(lib_torso, lib_vertical, run9, run11, out_dir) -> list:
@@ -109,10 +105,8 @@ def claims(lib_torso, lib_vertical, run9=None, run11=None, paper_v_max: float = 
             "torso_angle": psi.tolist(), "top_pitch_rate": wt.tolist(),
             "monotone_non_decreasing": bool(np.all(np.diff(psi) >= -1e-9))},
         "step_angle_fall_reduced": {
-            "torso": {"peak": float(phit.max()), "at_v_max": float(phit[-1]),
-                      "drop": float(phit.max() - phit[-1])},
-            "vertical": {"peak": float(phiv.max()), "at_v_max": float(phiv[-1]),
-                         "drop": float(phiv.max() - phiv[-1])}},
+            name: {"peak": float(phi.max()), "at_v_max": float(phi[-1]), "drop": float(phi.max() - phi[-1])}
+            for name, phi in (("torso", phit), ("vertical", phiv))},
     }
     if run9 is not None and run11 is not None:
         out["torso_used_more_in_large_changes"] = {"fig9": torso_use(run9), "fig11": torso_use(run11)}
@@ -123,8 +117,8 @@ def figures_and_claims(out_dir, torso_dir=None, vertical_dir=None) -> dict:
     """Figs. 9, 10 and 11 as PNG in ``out_dir``; returns the files, settle tables and claims."""
     lt = load_library("torso", torso_dir)
     lv = load_library("torso-vertical", vertical_dir)
-    run9 = run_torso_schedule(lt, FIG9_SCHEDULE, FIG9_HOLD)
-    run11 = run_torso_schedule(lt, FIG11_SCHEDULE, FIG11_HOLD)
+    run9 = run_schedule(lt, FIG9_SCHEDULE, FIG9_HOLD)
+    run11 = run_schedule(lt, FIG11_SCHEDULE, FIG11_HOLD)
     files = torso_figures(lt, lv, run9, run11, out_dir)
     t9, t11 = format_settle_table(settle_table(run9)), format_settle_table(settle_table(run11))
     out = Path(out_dir)

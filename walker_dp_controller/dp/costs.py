@@ -41,13 +41,8 @@ def step_speed(step_angle, step_time, leg_length=1.0):
     return 2.0 * leg_length * np.sin(0.5 * np.asarray(step_angle)) / np.asarray(step_time)
 
 
-def velocity_term(step_angle, step_time, v, leg_length=1.0):
-    """(2 l sin(phi/2) / T - v)^2 (m^2/s^2)."""
-    return np.square(step_speed(step_angle, step_time, leg_length) - v)
-
-
 def planar_cost(step_angle, ankle_torque, step_time, v, weights=CostWeights(), leg_length=1.0):
     """Equation (3)."""
     return (weights.torque * torque_term(ankle_torque)
             + weights.swing * swing_term(step_angle, step_time)
-            + weights.velocity * velocity_term(step_angle, step_time, v, leg_length))
+            + weights.velocity * np.square(step_speed(step_angle, step_time, leg_length) - v))

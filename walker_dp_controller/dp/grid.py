@@ -13,6 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def tensor_product(axes) -> np.ndarray:
+    """Every combination of the 1-D ``axes``: shape (product of sizes, len(axes)), C order (last fastest)."""
+    return np.stack([m.ravel() for m in np.meshgrid(*axes, indexing="ij")], axis=-1)
+
+
 @dataclass(frozen=True)
 class Grid:
     """Tensor-product grid given by one strictly increasing 1-D axis per dimension."""
@@ -45,8 +50,7 @@ class Grid:
 
     def points(self) -> np.ndarray:
         """All grid points, shape (size, ndim), in the flat C order of value tables."""
-        mesh = np.meshgrid(*self.axes, indexing="ij")
-        return np.stack([m.ravel() for m in mesh], axis=-1)
+        return tensor_product(self.axes)
 
     def weights(self, points):
         """Interpolation stencil of ``points`` (shape (..., ndim)).

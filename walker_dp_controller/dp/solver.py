@@ -22,7 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .grid import Grid
+from .grid import Grid, tensor_product
 
 FAIL_COST = 1e7  # terminal cost of a fall: > 1e5 so no policy falls on purpose
 
@@ -94,8 +94,7 @@ def build_table(step_fn, state_grid: Grid, action_names, action_axes, chunk: int
     States are processed in chunks to bound memory.
     """
     action_axes = tuple(np.asarray(a, dtype=float) for a in action_axes)
-    mesh = np.meshgrid(*action_axes, indexing="ij")
-    actions = np.stack([m.ravel() for m in mesh], axis=-1)
+    actions = tensor_product(action_axes)
     states = state_grid.points()
     S, A, d = states.shape[0], actions.shape[0], state_grid.ndim
     next_state = np.empty((S, A, d))
@@ -145,39 +144,49 @@ def value_iteration(table: TransitionTable, cost, options: SolverOptions = Solve
     return values, policy, k
 
 
+def sparse_values(index, weight, cost, discount: float):
+    """V solving (I - gamma P) V = c, P the sparse matrix of the stencils ``index``, ``weight`` (S, K)."""
+    S = index.shape[0]
+    rows = np.repeat(np.arange(S), index.shape[1])
+    P = sp.csr_matrix((weight.ravel(), (rows, index.ravel())), shape=(S, S))
+    return spla.spsolve((sp.identity(S, format="csr") - discount * P).tocsc(), cost)
+
+
 def evaluate_policy(table: TransitionTable, cost, policy, options: SolverOptions):
     """Exact V of a fixed policy: solve (I - gamma P_pi) V = c_pi (sparse)."""
-    S = table.n_states
-    rows = np.arange(S)
-    idx = table.index[rows, policy]              # (S, K)
-    w = table.weight[rows, policy]               # (S, K), zero where failed
-    P = sp.csr_matrix((w.ravel(), (np.repeat(rows, idx.shape[1]), idx.ravel())), shape=(S, S))
+    rows = np.arange(table.n_states)
     c = np.where(table.failed[rows, policy], options.fail_cost, cost[rows, policy])
-    A = sp.identity(S, format="csr") - options.discount * P
-    return spla.spsolve(A.tocsc(), c)
+    return sparse_values(table.index[rows, policy], table.weight[rows, policy], c, options.discount)
+
+
+def improved(q, policy):
+    """Howard's improvement of ``policy`` on Q (S, A), or None when no action improves.
+
+    The current action is kept unless another is better by more than a
+    relative 1e-12, so floating-point ties cannot make the iteration cycle.
+    """
+    rows = np.arange(q.shape[0])
+    best = np.argmin(q, axis=1)
+    current = q[rows, policy]
+    improve = q[rows, best] < current - 1e-12 * np.maximum(1.0, np.abs(current))
+    return np.where(improve, best, policy) if np.any(improve) else None
 
 
 def policy_iteration(table: TransitionTable, cost, options: SolverOptions = SolverOptions()):
-    """Howard policy iteration on the same Bellman equation. Returns (V, policy, iterations).
+    """Howard policy iteration on the same Bellman equation (see :func:`improved`).
 
-    Improvement keeps the current action unless another is better by more than
-    a relative 1e-12, so floating-point ties cannot make it cycle.
+    Returns (V, policy, iterations).
     """
     cost = _masked_cost(table, cost)
-    rows = np.arange(table.n_states)
-    q = np.where(table.failed, options.fail_cost, cost)
-    policy = np.argmin(q, axis=1)
+    policy = np.argmin(np.where(table.failed, options.fail_cost, cost), axis=1)
     values = evaluate_policy(table, cost, policy, options)
     for k in range(1, options.max_iter + 1):
-        q = q_values(table, cost, values, options)
-        best = np.argmin(q, axis=1)
-        current = q[rows, policy]
-        improve = q[rows, best] < current - 1e-12 * np.maximum(1.0, np.abs(current))
+        new = improved(q_values(table, cost, values, options), policy)
         if options.callback:
             options.callback(k, values, policy)
-        if not np.any(improve):
+        if new is None:
             break
-        policy = np.where(improve, best, policy)
+        policy = new
         values = evaluate_policy(table, cost, policy, options)
     return values, policy, k
 

@@ -104,18 +104,34 @@ def planar_row(policy) -> dict:
     return row
 
 
-def step_json(result, names, reasons) -> dict:
-    """The ``walker_dp stepmap`` object of one step result.
+#: (header, row key, width, decimals) of the equilibria table columns every walker shows.
+V_COLUMNS = (("v", "v", 6, 2), ("TOP rate", "top_pitch_rate", 9, 3))
+STEP_COLUMN, TORQUE_COLUMN = ("step", "step_angle", 6, 3), ("torque", "ankle_torque", 7, 3)
+TIME_SPEED_COLUMNS = (("T", "step_time", 6, 3), ("speed", "forward_speed", 6, 3))
 
-    ``names`` maps each ``next_state`` key to the result's field; the numbers
-    of a failed step are None.
+
+def format_rows(rows, columns) -> str:
+    """Plain-text table of ``rows`` (dicts): ``columns`` are (header, key, width, decimals), right-aligned."""
+    lines = [" ".join(f"{head:>{width}}" for head, _, width, _ in columns)]
+    lines += [" ".join(f"{r[key]:{width}.{dec}f}" for _, key, width, dec in columns) for r in rows]
+    return "\n".join(lines)
+
+
+def step_json(model, names, state: dict, action: dict, params, extra=()) -> dict:
+    """The ``walker_dp stepmap`` object of one ``model.step_map`` (``model``: a walker_sim.models module).
+
+    ``names`` (state names, action names) are the step map's arguments in
+    order; ``next_state`` has each state name (and each of ``extra``) read
+    from the result's ``next_<name>``.  The numbers of a failed step are None.
     """
+    state_names, action_names = names
+    result = model.step_map(*(state[n] for n in state_names), *(action[n] for n in action_names), params)
     fell = bool(result.fell)
 
     def num(a):
         return None if fell else float(a)
-    return {"next_state": {k: num(getattr(result, f)) for k, f in names.items()},
-            "step_time": num(result.step_time), "fell": fell, "reason": reasons[int(result.reason)]}
+    return {"next_state": {k: num(getattr(result, "next_" + k)) for k in (*state_names, *extra)},
+            "step_time": num(result.step_time), "fell": fell, "reason": model.REASONS[int(result.reason)]}
 
 
 class Problem:

@@ -13,7 +13,7 @@ with a root finder.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from scipy.optimize import brentq
@@ -24,7 +24,8 @@ from ..closed_loop import Loop
 from ..dp import costs
 from ..dp.grid import Grid
 from ..dp.solver import TransitionTable, build_table
-from .base import PAPER_VELOCITIES, Problem, planar_row, step_json
+from .base import (PAPER_VELOCITIES, STEP_COLUMN, TIME_SPEED_COLUMNS, TORQUE_COLUMN, V_COLUMNS, Problem,
+                   format_rows, planar_row, step_json)
 
 # Paper Section III: equilibrium TOP pitch rate (rad/s) for each v of PAPER_VELOCITIES.
 PAPER_PLANAR_EQUILIBRIA = (0.29, 0.43, 0.55, 0.75, 0.91, 1.05, 1.17, 1.27,
@@ -54,8 +55,7 @@ class PlanarGridSpec:
         return phi, tau
 
     def to_dict(self) -> dict:
-        return {"n_states": self.n_states, "step_angle_step": self.step_angle_step,
-                "torque_step": self.torque_step}
+        return asdict(self)
 
 
 @dataclass(frozen=True)
@@ -155,9 +155,7 @@ def planar_equilibrium(policy, params=planar.PlanarParams(), n_iter: int = 400) 
 
 def stepmap_json(state: dict, action: dict, params=None) -> dict:
     """One TOP-to-TOP step from ``state`` {pitch_rate}: ``{"next_state": {pitch_rate}, ...}``."""
-    r = planar.step_map(state["pitch_rate"], action["step_angle"], action["ankle_torque"],
-                        params or planar.PlanarParams())
-    return step_json(r, {"pitch_rate": "next_pitch_rate"}, planar.REASONS)
+    return step_json(planar, (STATE_NAMES, ACTION_NAMES), state, action, params or planar.PlanarParams())
 
 
 equilibrium_row = planar_row
@@ -166,13 +164,8 @@ equilibrium_row = planar_row
 def format_equilibria(rows, model: str = "planar") -> str:
     """Plain-text table of the equilibria rows, with the paper's Section III column."""
     paper = dict(zip(PAPER_VELOCITIES, PAPER_PLANAR_EQUILIBRIA))
-    lines = [f"{'v':>6} {'TOP rate':>9} {'paper':>6} {'step':>6} {'torque':>7} {'T':>6} {'speed':>6}"]
-    for r in rows:
-        pp = paper.get(r["v"])
-        lines.append(f"{r['v']:6.2f} {r['top_pitch_rate']:9.3f} {pp if pp is not None else float('nan'):6.2f} "
-                     f"{r['step_angle']:6.3f} {r['ankle_torque']:7.3f} {r['step_time']:6.3f} "
-                     f"{r['forward_speed']:6.3f}")
-    return "\n".join(lines)
+    columns = V_COLUMNS + (("paper", "paper", 6, 2), STEP_COLUMN, TORQUE_COLUMN) + TIME_SPEED_COLUMNS
+    return format_rows([dict(r, paper=paper.get(r["v"], float("nan"))) for r in rows], columns)
 
 
 CLOSED_LOOP = Loop("planar", observe=lambda sim, x: (x,), act=lambda pol, obs, p: pol.action(*obs))

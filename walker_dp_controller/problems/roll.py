@@ -46,17 +46,17 @@ from walker_sim.models import roll
 from walker_sim.models.roll import RollParams
 from ..closed_loop import run_tops
 from ..dp import costs
-from ..dp.grid import Grid
+from ..dp.grid import Grid, tensor_product
 from ..dp.solver import TransitionTable
-from .base import PAPER_VELOCITIES, Problem, clip_actions, planar_row, step_json
+from .base import (PAPER_VELOCITIES, STEP_COLUMN, TIME_SPEED_COLUMNS, TORQUE_COLUMN, V_COLUMNS, Problem,
+                   clip_actions, format_rows, planar_row, step_json)
 from .base import axis as _axis
 from .base import sym_axis as _sym_axis
 
 MODEL = "roll"
-STATE_NAMES = walkers.get("roll").state_names      # the step-map contract, from the registry
-ACTION_NAMES = walkers.get("roll").action_names
-ROLL_VELOCITIES = tuple(PAPER_VELOCITIES)
-VELOCITIES = ROLL_VELOCITIES
+STATE_NAMES = walkers.get(MODEL).state_names      # the step-map contract, from the registry
+ACTION_NAMES = walkers.get(MODEL).action_names
+VELOCITIES = tuple(PAPER_VELOCITIES)
 ANALYSIS = "walker_dp_controller.analysis.roll"
 
 
@@ -98,27 +98,27 @@ MEDIUM_GRID = RollGridSpec(n_pitch_rates=21, roll_step=0.0625, roll_rate_step=0.
                            step_roll_step=0.1, torque_step=0.5)
 
 
-BOX_TOL = 1e-9
-
-
-def left_box(next_state, p: RollParams = RollParams()):
+def left_box(next_state, p: RollParams = RollParams(), tol: float = 1e-9):
     """True where a next TOP state (..., 3) is outside the roll box (nan: not a TOP, False)."""
     with np.errstate(invalid="ignore"):
-        return ((np.abs(next_state[..., 1]) > p.max_roll + BOX_TOL)
-                | (np.abs(next_state[..., 2]) > p.max_roll_rate + BOX_TOL))
+        return ((np.abs(next_state[..., 1]) > p.max_roll + tol)
+                | (np.abs(next_state[..., 2]) > p.max_roll_rate + tol))
 
 
 def _check_axes(p: RollParams, grid: RollGridSpec):
+    """The action axes of ``grid`` and their C-order tensor product (ValueError outside the ranges)."""
     s, r, t = grid.action_axes(p)
     if not (s[0] > 0 and s[-1] < p.max_step_angle and np.all(np.abs(r) <= p.max_step_roll + 1e-12)
             and np.all(np.abs(t) <= p.max_ankle_torque + 1e-12)):
         raise ValueError(f"action grid outside the model's ranges: step angles in (0, {p.max_step_angle}), "
                          f"|step roll| <= {p.max_step_roll}, |torque| <= {p.max_ankle_torque}")
-    return s, r, t
+    return (s, r, t), tensor_product((s, r, t))
 
 
 def _groups_job(args):
+    """step_groups over one slice of the groups: (arrays, profile of this slice)."""
     w, ph, rh, tq, s, r, p, dtype = args
+    roll.reset_profile()
     res = roll.step_groups(w, ph, rh, tq, s, r, p, dtype=dtype)
     return tuple(res), dict(roll.PROFILE)
 
@@ -127,9 +127,7 @@ def _run_groups(w, ph, rh, tq, s, r, p, dtype, workers):
     """step_groups over (G,) groups, split into ``workers`` processes; returns (arrays, profile)."""
     G = w.size
     if workers <= 1 or G < 64:
-        roll.reset_profile()
-        res = roll.step_groups(w, ph, rh, tq, s, r, p, dtype=dtype)
-        return tuple(res), dict(roll.PROFILE)
+        return _groups_job((w, ph, rh, tq, s, r, p, dtype))
     bounds = np.linspace(0, G, workers + 1).astype(int)
     jobs = [(w[a:b], ph[a:b], rh[a:b], tq[a:b], s, r, p, dtype) for a, b in zip(bounds[:-1], bounds[1:])]
     import multiprocessing as mp
@@ -152,7 +150,7 @@ def build_roll_table(params: RollParams = RollParams(), grid: RollGridSpec = Rol
     order.  The table carries ``profile`` (seconds per phase, trajectories).
     """
     sg = grid.state_grid(params)
-    s_ax, r_ax, t_ax = _check_axes(params, grid)
+    (s_ax, r_ax, t_ax), actions = _check_axes(params, grid)
     states = sg.points()
     S, F, R, NT = states.shape[0], s_ax.size, r_ax.size, t_ax.size
     n_w, n_r, n_rr = sg.shape
@@ -186,8 +184,6 @@ def build_roll_table(params: RollParams = RollParams(), grid: RollGridSpec = Rol
     A = F * R * NT
     reason = full[4].reshape(S, A)
     next_state = np.stack([full[0].reshape(S, A), full[1].reshape(S, A), full[2].reshape(S, A)], axis=-1)
-    mesh = np.meshgrid(s_ax, r_ax, t_ax, indexing="ij")
-    actions = np.stack([m.ravel() for m in mesh], axis=-1)
     left = left_box(next_state, params)
     table = TransitionTable(sg, ACTION_NAMES, (s_ax, r_ax, t_ax), actions, next_state,
                             full[3].reshape(S, A), (reason != 0) | left, reason)
@@ -202,10 +198,8 @@ def build_roll_table_plain(params: RollParams = RollParams(), grid: RollGridSpec
     """Reference table: every (state, action) pair integrated on its own by the scalar 1 ms simulator."""
     from walker_sim.simulator import RollSimulator
     sg = grid.state_grid(params)
-    s_ax, r_ax, t_ax = _check_axes(params, grid)
+    (s_ax, r_ax, t_ax), actions = _check_axes(params, grid)
     states = sg.points()
-    mesh = np.meshgrid(s_ax, r_ax, t_ax, indexing="ij")
-    actions = np.stack([m.ravel() for m in mesh], axis=-1)
     S, A = states.shape[0], actions.shape[0]
     nxt = np.full((S, A, 3), np.nan)
     T = np.full((S, A), np.nan)
@@ -369,7 +363,6 @@ def run_roll(policy, pitch_rate: float = 0.0, roll_angle: float = 0.0, roll_rate
     def answer(t):
         x = np.array([sim.last_top_rate, *sim.last_top_roll])
         phi, phr, tau = (float(a[0]) for a in policy_actions(policy, x[None], params))
-        phi, phr, tau = clip_action(phi, phr, tau, params)
         sim.set_action(phi, tau, phr)
         rows.append((t, x[0], x[1], x[2], phi, phr, tau, sim.hip_state().hip_y))
 
@@ -386,10 +379,7 @@ def stepmap_json(state: dict, action: dict, params=None) -> dict:
     ``state`` = {pitch_rate, roll, roll_rate}; ``action`` = {step_angle,
     step_roll, ankle_torque}.  The numbers of a failed step are None.
     """
-    r = roll.step_map(state["pitch_rate"], state["roll"], state["roll_rate"], action["step_angle"],
-                      action["step_roll"], action["ankle_torque"], params or RollParams())
-    return step_json(r, {"pitch_rate": "next_pitch_rate", "roll": "next_roll", "roll_rate": "next_roll_rate"},
-                     roll.REASONS)
+    return step_json(roll, (STATE_NAMES, ACTION_NAMES), state, action, params or RollParams())
 
 
 def check_stepmap_input(state: dict, action: dict, params=None):
@@ -415,9 +405,6 @@ def equilibrium_row(policy) -> dict:
 
 
 def format_equilibria(rows, model: str = MODEL) -> str:
-    lines = [f"{'v':>6} {'TOP rate':>9} {'step':>6} {'roll':>7} {'torque':>7} {'T':>6} {'speed':>6} {'|eig|roll':>9}"]
-    for r in rows:
-        lines.append(f"{r['v']:6.2f} {r['top_pitch_rate']:9.3f} {r['step_angle']:6.3f} {r['step_roll']:7.3f} "
-                     f"{r['ankle_torque']:7.3f} {r['step_time']:6.3f} {r['forward_speed']:6.3f} "
-                     f"{r['roll_spectral_radius']:9.3f}")
-    return "\n".join(lines)
+    """Plain-text table of the equilibria rows, with the step roll and the roll block's largest |eig|."""
+    return format_rows(rows, V_COLUMNS + (STEP_COLUMN, ("roll", "step_roll", 7, 3), TORQUE_COLUMN)
+                       + TIME_SPEED_COLUMNS + (("|eig|roll", "roll_spectral_radius", 9, 3),))

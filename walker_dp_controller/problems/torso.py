@@ -27,17 +27,16 @@ import numpy as np
 from walker_sim import walkers
 from walker_sim.models import torso
 from walker_sim.models.torso import TorsoParams
-from ..closed_loop import ClosedLoopRun, Loop, run_schedule
+from ..closed_loop import ClosedLoopRun, Loop
 from ..dp import costs
-from ..dp.grid import Grid
-from ..dp.solver import SolverOptions, TransitionTable
-from .base import PAPER_VELOCITIES, Problem, clip_actions, planar_row, step_json
+from ..dp.grid import Grid, tensor_product
+from ..dp.solver import SolverOptions, TransitionTable, improved, sparse_values
+from .base import (PAPER_VELOCITIES, STEP_COLUMN, TIME_SPEED_COLUMNS, TORQUE_COLUMN, V_COLUMNS, Problem,
+                   clip_actions, format_rows, planar_row, step_json)
 from .base import axis as _axis
 
 # Design velocities: the paper's 15, and higher ones that show the speed limit.
-EXTRA_VELOCITIES = (15.0, 20.0)
-TORSO_VELOCITIES = tuple(PAPER_VELOCITIES) + EXTRA_VELOCITIES
-VELOCITIES = TORSO_VELOCITIES
+VELOCITIES = tuple(PAPER_VELOCITIES) + (15.0, 20.0)
 
 STATE_NAMES = walkers.get("torso").state_names      # the step-map contract, from the registry
 ACTION_NAMES = walkers.get("torso").action_names
@@ -109,8 +108,7 @@ def build_torso_table(params: TorsoParams, grid: TorsoGridSpec, vertical: bool =
     def to_sa(a):  # (S*NT*NP, F) -> (S, A) with A in C order (phi, tau, psid)
         return a.reshape(S, NT, NP, F).transpose(0, 3, 1, 2).reshape(S, F * NT * NP)
 
-    mesh = np.meshgrid(phi, tau, psid, indexing="ij")
-    actions = np.stack([m.ravel() for m in mesh], axis=-1)
+    actions = tensor_product((phi, tau, psid))
     reason = to_sa(res.reason)
     next_state = np.stack([to_sa(res.next_pitch_rate), to_sa(res.next_torso_angle)], axis=-1)
     failed = reason != 0
@@ -186,17 +184,11 @@ def problem(name: str = "torso", **kwargs) -> TorsoProblem:
     return TorsoProblem(vertical=(name == "torso-vertical"), **kwargs)
 
 
-
-
 # --- closed-loop return map and equilibrium -----------------------------------
 
 def _lookup_many(policies, x, params: TorsoParams = TorsoParams()):
     """Actions of policy i at state x[i] (x: (n, 2)) -> (phi, tau, psid) arrays, clipped to the limits."""
-    out = np.empty((len(policies), 3))
-    for i, (pol, xi) in enumerate(zip(policies, x)):
-        a = pol.lookup(xi[None, :])
-        out[i] = clip_action([float(a[n][0]) for n in ACTION_NAMES], params)
-    return out.T
+    return np.array([clip_action(pol.action(*xi), params) for pol, xi in zip(policies, x)]).reshape(-1, 3).T
 
 
 def return_map(policies, x, params: TorsoParams = TorsoParams(), torso_rate=None):
@@ -206,18 +198,6 @@ def return_map(policies, x, params: TorsoParams = TorsoParams(), torso_rate=None
     nu = 0.0 if torso_rate is None else torso_rate
     r = torso.step_map(x[:, 0], x[:, 1], phi, tau, psid, params, torso_rate=nu)
     return r, (phi, tau, psid)
-
-
-def _table_map(table, policy_index):
-    """Grid-interpolated return map from a solved table (cheap starting guess)."""
-    rows = np.arange(table.n_states)
-    nxt = table.next_state[rows, policy_index]
-    bad = table.failed[rows, policy_index]
-    nxt = np.where(bad[:, None], table.state_grid.points(), nxt)
-
-    def f(x):
-        return np.array([table.state_grid.interpolate(nxt[:, d], x[None, :])[0] for d in range(2)])
-    return f
 
 
 def equilibria(policies, params: TorsoParams = TorsoParams(), guesses=None, n_newton: int = 12,
@@ -242,9 +222,7 @@ def equilibria(policies, params: TorsoParams = TorsoParams(), guesses=None, n_ne
     hi = np.array([params.max_pitch_rate, params.max_torso_angle])
     for _ in range(n_iterate):
         r, _ = return_map(policies, x, params)
-        nxt = np.stack([r.next_pitch_rate, r.next_torso_angle], axis=1)
-        ok = ~r.fell
-        x = np.where(ok[:, None], nxt, x)
+        x = np.where(r.fell[:, None], x, np.stack([r.next_pitch_rate, r.next_torso_angle], axis=1))
     h = 1e-6
     resid = np.full(n, np.inf)
     J = np.tile(np.eye(2), (n, 1, 1))
@@ -296,13 +274,14 @@ def equilibria(policies, params: TorsoParams = TorsoParams(), guesses=None, n_ne
 
 def table_guesses(table, policy_indices, n_steps: int = 40):
     """Starting points: iterate each policy's table-interpolated map from standing (0, 0)."""
+    rows, grid = np.arange(table.n_states), table.state_grid
     guesses = []
     for pi in policy_indices:
-        f = _table_map(table, pi)
-        x = np.array([0.0, 0.0])
-        trail = []
+        # the grid-interpolated return map of the solved table (a failed step stays put)
+        nxt = np.where(table.failed[rows, pi][:, None], grid.points(), table.next_state[rows, pi])
+        x, trail = np.array([0.0, 0.0]), []
         for _ in range(n_steps):
-            x = f(x)
+            x = np.array([grid.interpolate(nxt[:, d], x[None, :])[0] for d in range(2)])
             trail.append(x)
         guesses.append(np.mean(trail[-6:], axis=0))
     return np.array(guesses)
@@ -345,55 +324,46 @@ def block_policy_iteration(blocks, options: SolverOptions = SolverOptions(), pol
     Same Bellman equation and tie rule as :func:`walker_dp_controller.dp.solver.policy_iteration`;
     columns are numbered block after block.  Returns (V, policy, iterations).
     """
-    import scipy.sparse as sp
-    import scipy.sparse.linalg as spla
     S = blocks[0].failed.shape[0]
     rows = np.arange(S)
-    offsets = np.cumsum([0] + [b.failed.shape[1] for b in blocks])
 
-    def pick(policy):
+    def evaluate(policy):
         K = blocks[0].index.shape[2]
         idx = np.empty((S, K), dtype=np.int64)
         w = np.empty((S, K))
         c = np.empty(S)
-        for b, lo, hi in zip(blocks, offsets[:-1], offsets[1:]):
-            m = (policy >= lo) & (policy < hi)
-            j = policy[m] - lo
+        for b, m, j in _columns(blocks, policy):
             idx[m], w[m] = b.index[rows[m], j], b.weight[rows[m], j]
             c[m] = np.where(b.failed[rows[m], j], options.fail_cost, b.cost[rows[m], j])
-        return idx, w, c
-
-    def evaluate(policy):
-        idx, w, c = pick(policy)
-        P = sp.csr_matrix((w.ravel(), (np.repeat(rows, idx.shape[1]), idx.ravel())), shape=(S, S))
-        return spla.spsolve((sp.identity(S, format="csr") - options.discount * P).tocsc(), c)
+        return sparse_values(idx, w, c, options.discount)
 
     if policy is None:
         q = np.concatenate([np.where(b.failed, options.fail_cost, b.cost) for b in blocks], axis=1)
         policy = np.argmin(q, axis=1)
     values = evaluate(policy)
     for k in range(1, options.max_iter + 1):
-        q = np.concatenate([b.q(values, options) for b in blocks], axis=1)
-        best = np.argmin(q, axis=1)
-        current = q[rows, policy]
-        improve = q[rows, best] < current - 1e-12 * np.maximum(1.0, np.abs(current))
-        if not np.any(improve):
+        new = improved(np.concatenate([b.q(values, options) for b in blocks], axis=1), policy)
+        if new is None:
             break
-        policy = np.where(improve, best, policy)
+        policy = new
         values = evaluate(policy)
     return values, policy, k
 
 
-def _column_actions(blocks, policy):
-    S = policy.size
-    out = np.empty((S, 3))
+def _columns(blocks, policy):
+    """(block, mask of the states, column within the block) for each block's share of ``policy``."""
     lo = 0
     for b in blocks:
         hi = lo + b.failed.shape[1]
         m = (policy >= lo) & (policy < hi)
-        j = policy[m] - lo
-        out[m] = b.actions[j] if b.actions.ndim == 2 else b.actions[np.nonzero(m)[0], j]
+        yield b, m, policy[m] - lo
         lo = hi
+
+
+def _column_actions(blocks, policy):
+    out = np.empty((policy.size, 3))
+    for b, m, j in _columns(blocks, policy):
+        out[m] = b.actions[j] if b.actions.ndim == 2 else b.actions[np.nonzero(m)[0], j]
     return out
 
 
@@ -419,7 +389,7 @@ def refine_policies(problem: "TorsoProblem", table: TransitionTable, velocities,
     lo = np.array([g.step_angle_min, -p.max_ankle_torque, 0.0 if problem.vertical else g.torso_lo])
     hi = np.array([g.step_angle_max, p.max_ankle_torque, 0.0 if problem.vertical else g.torso_hi])
     grids = [np.array([-1.0, 0.0, 1.0]) if s > 0 else np.array([0.0]) for s in step]
-    offs = np.stack([m.ravel() for m in np.meshgrid(*grids, indexing="ij")], axis=-1)
+    offs = tensor_product(grids)
     offs = offs[np.any(offs != 0, axis=1)]  # (c, 3): the centre is already a column
     terms = problem.cost_terms(table)
     base = [_table_block(table, problem.cost(terms, v)) for v in velocities]
@@ -530,14 +500,6 @@ CLOSED_LOOP = Loop(
     json_tops=lambda run: {"torso_target": run.torso_target.tolist(), "torso_angle": run.top_torso_angle.tolist()})
 
 
-def run_torso_schedule(library, schedule=FIG9_SCHEDULE, hold=FIG9_HOLD,
-                       params: TorsoParams = TorsoParams(), initial_pitch_rate: float = 0.0,
-                       initial_torso_angle: float = 0.0, trace_every: int = 10) -> TorsoClosedLoopRun:
-    """The 1 ms torso simulator driven by the policies ``schedule[k]`` from ``k * hold`` s."""
-    return run_schedule(library, schedule, hold, params, initial_pitch_rate, loop=CLOSED_LOOP,
-                        trace_every=trace_every, initial_torso_angle=initial_torso_angle)
-
-
 # --- walker_dp hooks -----------------------------------------------------------
 
 def stepmap_json(state: dict, action: dict, params=None) -> dict:
@@ -547,10 +509,8 @@ def stepmap_json(state: dict, action: dict, params=None) -> dict:
     ``{"next_state": {"pitch_rate", "torso_angle", "torso_rate"}, "step_time",
     "fell", "reason"}`` with None for the numbers of a failed step.
     """
-    r = torso.step_map(state["pitch_rate"], state["torso_angle"], action["step_angle"],
-                       action["ankle_torque"], action["torso_target"], params or TorsoParams())
-    return step_json(r, {"pitch_rate": "next_pitch_rate", "torso_angle": "next_torso_angle",
-                         "torso_rate": "next_torso_rate"}, torso.REASONS)
+    names = (STATE_NAMES, ACTION_NAMES)
+    return step_json(torso, names, state, action, params or TorsoParams(), extra=("torso_rate",))
 
 
 def equilibrium_row(policy) -> dict:
@@ -560,11 +520,8 @@ def equilibrium_row(policy) -> dict:
 
 def format_equilibria(rows, model: str) -> str:
     """Plain-text table of the equilibria rows, with the paper's top speed beside ours."""
-    lines = [f"{'v':>6} {'TOP rate':>9} {'step':>6} {'torque':>7} {'torso':>7} {'T':>6} {'speed':>6}"]
-    for r in rows:
-        lines.append(f"{r['v']:6.2f} {r['top_pitch_rate']:9.3f} {r['step_angle']:6.3f} "
-                     f"{r['ankle_torque']:7.3f} {r['torso_angle']:7.3f} {r['step_time']:6.3f} "
-                     f"{r['forward_speed']:6.3f}")
+    lines = [format_rows(rows, V_COLUMNS + (STEP_COLUMN, TORQUE_COLUMN, ("torso", "torso_angle", 7, 3))
+                         + TIME_SPEED_COLUMNS)]
     paper = PAPER_MAX_TOP_RATE.get(model)
     in_paper = [r["top_pitch_rate"] for r in rows if r["v"] <= 10.0 + 1e-9]
     if in_paper and paper is not None:
