@@ -156,12 +156,7 @@ def settle_table(run: ClosedLoopRun, tol: float = SETTLE_TOL) -> list:
         # sel[0] is the TOP at which the new policy first acts; count the TOPs after it
         after = sel[1:]
         desired = run.desired_pitch_rate[sel[0]] if sel.size else np.nan
-        within = np.abs(run.top_pitch_rate[after] - desired) <= tol
-        steps = None
-        for j in range(len(after)):
-            if np.all(within[j:]):
-                steps = j + 1
-                break
+        steps = steps_to_settle(run.top_pitch_rate[after], desired, tol)
         speed = np.nan
         if steps is not None and len(after) - steps >= 1:
             a, b = after[steps - 1], after[-1]
@@ -171,6 +166,12 @@ def settle_table(run: ClosedLoopRun, tol: float = SETTLE_TOL) -> list:
                     "mean_forward_speed": float(speed),
                     "final_top_pitch_rate": float(run.top_pitch_rate[after[-1]]) if len(after) else np.nan})
     return out
+
+
+def steps_to_settle(xs, target, tol: float = SETTLE_TOL):
+    """1 + the first index from which every ``xs`` stays within ``tol`` of ``target`` (None if none)."""
+    within = np.abs(np.asarray(xs) - target) <= tol
+    return next((j + 1 for j in range(len(within)) if np.all(within[j:])), None)
 
 
 def format_settle_table(rows) -> str:

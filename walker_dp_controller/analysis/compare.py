@@ -14,46 +14,31 @@ from __future__ import annotations
 import numpy as np
 
 from walker_sim.models import planar
-from ..closed_loop import FIG6_SCHEDULE, run_schedule, settle_table
+from ..closed_loop import FIG6_SCHEDULE, run_schedule, settle_table, steps_to_settle
+from ..control_laws import CONTROLLER_TYPES
 from ..dp import costs
 from ..linear_laws import LinearLibrary
 
-CONTROLLER_TYPES = ("dp", "gain_scheduled", "lqr")
-
-
-class _DPLaws:
-    def __init__(self, library):
-        self.library = library
-
-    def by_v(self, v):
-        return self.library.by_v(v)
-
 
 def laws_for(library, kind: str):
-    if kind == "dp":
-        return _DPLaws(library)
-    return LinearLibrary(library, kind)
+    """The laws of one controller type, by design v: the tables themselves for ``dp``."""
+    return library if kind == "dp" else LinearLibrary(library, kind)
 
 
 def _iterate(law, x0, n, p=planar.PlanarParams()):
+    """TOP pitch rates x0, x1, ... of ``n`` return-map steps under ``law``, and whether it fell."""
     xs = [x0]
-    x = x0
     for _ in range(n):
-        phi, tau = law.action(x)
-        r = planar.step_map(x, phi, tau, p)
+        r = planar.step_map(xs[-1], *law.action(xs[-1]), p)
         if r.fell:
             return np.array(xs), True
-        x = float(r.next_pitch_rate)
-        xs.append(x)
+        xs.append(float(r.next_pitch_rate))
     return np.array(xs), False
 
 
 def basin(law, x_star, tol=0.03, n=100, grid=np.arange(0.0, 3.0001, 0.05)):
-    ok = []
-    for x0 in grid:
-        xs, fell = _iterate(law, float(x0), n)
-        ok.append((not fell) and abs(xs[-1] - x_star) <= tol)
-    ok = np.array(ok)
+    ok = np.array([not fell and abs(xs[-1] - x_star) <= tol
+                   for xs, fell in (_iterate(law, float(x0), n) for x0 in grid)])
     return grid[ok], ok.mean()
 
 
@@ -118,17 +103,11 @@ def speed_transitions(library, speeds, hold_steps: int = 25, mode: str = "blend"
     x, rows = 0.0, []
     for (law, target), s in zip(laws, speeds):
         start = x
-        xs = []
-        for _ in range(hold_steps):
-            phi, tau = law.action(x)
-            r = planar.step_map(x, phi, tau)
-            if r.fell:
-                return rows, True
-            x = float(r.next_pitch_rate)
-            xs.append(x)
-        xs = np.array(xs)
-        within = np.abs(xs - target) <= tol
-        settle = next((j + 1 for j in range(len(xs)) if np.all(within[j:])), None)
+        xs, fell = _iterate(law, x, hold_steps)
+        if fell:
+            return rows, True
+        xs, x = xs[1:], xs[-1]
+        settle = steps_to_settle(xs, target, tol)
         sign = np.sign(target - start)
         over = float(max(0.0, np.max(sign * (xs - target)))) if sign != 0 else 0.0
         rows.append({"speed": float(s), "target_top_rate": float(target), "steps_to_settle": settle,

@@ -20,49 +20,43 @@ from ..closed_loop import format_settle_table, run_schedule, settle_table  # noq
 from ..problems.planar import planar_return_map  # noqa: E402
 
 
-def _policy_curves(lib, n=601):
-    x = np.linspace(0.0, 3.0, n)
-    for p in sorted(lib.policies, key=lambda p: p.v):
-        r, acts = planar_return_map(p, x)
-        yield p, x, acts, r
-
-
-def _curve_style(policy, i, n, cmap):
-    """The paper's highlight: v = 2.5 red dashed, the others along a colour map."""
-    if abs(policy.v - 2.5) < 1e-9:
-        return dict(color="red", ls="--", lw=2)
-    return dict(color=cmap(i / max(1, n - 1)), lw=1)
-
-
-def _law_figure(lib, key, ylabel, title, path):
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    cmap = plt.get_cmap("viridis")
-    pols = sorted(lib.policies, key=lambda p: p.v)
-    for i, (p, x, acts, _r) in enumerate(_policy_curves(lib)):
-        style = _curve_style(p, i, len(pols), cmap)
-        ax.plot(x, acts[key], label=f"v={p.v:g}", **style)
-        e = p.equilibrium
-        ax.plot(e["top_pitch_rate"], e[key], "ko", ms=4)
-    ax.set_xlabel("TOP pitch angular velocity (rad/s)")
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    ax.legend(fontsize=6, ncol=3)
-    ax.grid(alpha=0.3)
+def save_figure(fig, path, dpi: int = 120):
+    """Grid every axis of ``fig`` lightly, write it to ``path`` and close it; returns ``path``."""
+    for ax in fig.axes:
+        ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
 
 
-def fig_return_maps(lib, path):
-    fig, ax = plt.subplots(figsize=(6, 6))
+def _policy_figure(lib, curve, mark, figsize):
+    """One curve per policy, its equilibrium marked; the paper's v = 2.5 red dashed, the others on viridis."""
+    fig, ax = plt.subplots(figsize=figsize)
     cmap = plt.get_cmap("viridis")
     pols = sorted(lib.policies, key=lambda p: p.v)
-    for i, (p, x, _acts, r) in enumerate(_policy_curves(lib)):
-        style = _curve_style(p, i, len(pols), cmap)
-        ax.plot(x, r.next_pitch_rate, label=f"v={p.v:g}", **style)
+    x = np.linspace(0.0, 3.0, 601)
+    for i, p in enumerate(pols):
+        r, acts = planar_return_map(p, x)
+        style = (dict(color="red", ls="--", lw=2) if abs(p.v - 2.5) < 1e-9
+                 else dict(color=cmap(i / max(1, len(pols) - 1)), lw=1))
+        ax.plot(x, curve(acts, r), label=f"v={p.v:g}", **style)
         e = p.equilibrium
-        ax.plot(e["top_pitch_rate"], e["top_pitch_rate"], "ko", ms=4)
+        ax.plot(e["top_pitch_rate"], mark(e), "ko", ms=4)
+    return fig, ax
+
+
+def _law_figure(lib, key, ylabel, title, path):
+    fig, ax = _policy_figure(lib, lambda acts, r: acts[key], lambda e: e[key], (7, 4.5))
+    ax.set_xlabel("TOP pitch angular velocity (rad/s)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=6, ncol=3)
+    return save_figure(fig, path)
+
+
+def fig_return_maps(lib, path):
+    fig, ax = _policy_figure(lib, lambda acts, r: r.next_pitch_rate, lambda e: e["top_pitch_rate"], (6, 6))
     ax.plot([0, 3], [0, 3], "k:", lw=1, label="x = y")
     ax.set_xlim(0, 3)
     ax.set_ylim(0, 3)
@@ -70,11 +64,7 @@ def fig_return_maps(lib, path):
     ax.set_ylabel("TOP pitch angular velocity, step k+1 (rad/s)")
     ax.set_title("Fig. 5: return maps, planar compass gait")
     ax.legend(fontsize=6, ncol=2)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def fig_schedule(run, path, title="Fig. 6: velocity switching, planar compass gait", dpi: int = 120):
@@ -100,15 +90,11 @@ def fig_schedule(run, path, title="Fig. 6: velocity switching, planar compass ga
     axes[-1].set_xlabel("time (s)")
     for a in axes:
         a.legend(loc="lower right")
-        a.grid(alpha=0.3)
         for t0, _t1, _v in run.segments[1:]:
             a.axvline(t0, color="0.7", lw=0.8)
     if run.fell:
         a1.text(0.02, 0.9, f"fell: {run.fall_reason}", transform=a1.transAxes, color="red")
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi)
 
 
 def planar_figures(lib, run, out_dir) -> list:
@@ -141,16 +127,12 @@ def fig_stop_stand(run, path, title="Walk, stop, stand 60 s, walk again (planar,
     a3.set_ylabel("ankle torque (N m)")
     a3.set_xlabel("time (s)")
     for a in axes:
-        a.grid(alpha=0.3)
         for t, c in ((run.stop_time, "orange"), (run.rest_time, "green"), (run.resume_time, "purple")):
             if np.isfinite(t):
                 a.axvline(t, color=c, lw=1)
     a1.text(0.01, 0.05, "orange: stopping step, green: at rest, purple: walk again",
             transform=a1.transAxes, fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot(args) -> int:

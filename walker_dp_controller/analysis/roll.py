@@ -28,6 +28,7 @@ import numpy as np  # noqa: E402
 from walker_sim.models import roll  # noqa: E402
 from walker_sim.models.roll import RollParams  # noqa: E402
 from ..cli_support import load_library  # noqa: E402
+from .planar import save_figure  # noqa: E402
 from ..problems.roll import run_roll  # noqa: E402
 
 FIG7_PITCH_RATE = 0.95  # rad/s, the slice of the paper's Fig. 7
@@ -46,26 +47,23 @@ def recovery_set(policy, pitch_rate: float, rolls, roll_rates, n_steps: int = 30
     """
     rolls = np.asarray(rolls, dtype=float)
     rates = np.asarray(roll_rates, dtype=float)
-    ok = np.zeros((rolls.size, rates.size), dtype=bool)
-    peak_roll = np.full(ok.shape, np.nan)
-    final_w = np.full(ok.shape, np.nan)
-    final_roll = np.full(ok.shape, np.nan)
-    reasons = np.full(ok.shape, "", dtype=object)
-    for i, r0 in enumerate(rolls):
-        for j, rr0 in enumerate(rates):
-            run = run_roll(policy, pitch_rate, r0, rr0, n_steps, params)
-            peak_roll[i, j] = np.max(np.abs(run.roll))
-            final_w[i, j] = run.pitch_rate[-1]
-            final_roll[i, j] = run.roll[-1]
-            reasons[i, j] = run.fall_reason
-            tail = slice(-5, None)
-            ok[i, j] = (not run.fell and run.roll.size >= n_steps
-                        and np.all(np.abs(run.roll) <= params.max_roll + 1e-9)
-                        and np.all(np.abs(run.roll_rate) <= params.max_roll_rate + 1e-9)
-                        and np.all(np.abs(run.roll[tail]) < tol_roll)
-                        and np.all(np.abs(run.roll_rate[tail]) < tol_rate))
-    return {"rolls": rolls, "roll_rates": rates, "recovered": ok, "peak_roll": peak_roll,
-            "final_pitch_rate": final_w, "final_roll": final_roll, "fall_reasons": reasons}
+    runs = [[run_roll(policy, pitch_rate, r0, rr0, n_steps, params) for rr0 in rates] for r0 in rolls]
+
+    def over_grid(f, dtype=float):
+        values = [[f(run) for run in row] for row in runs]
+        return np.array(values, dtype=dtype).reshape(rolls.size, rates.size)
+
+    def recovered(run):
+        return bool(not run.fell and run.roll.size >= n_steps
+                    and np.all(np.abs(run.roll) <= params.max_roll + 1e-9)
+                    and np.all(np.abs(run.roll_rate) <= params.max_roll_rate + 1e-9)
+                    and np.all(np.abs(run.roll[-5:]) < tol_roll)
+                    and np.all(np.abs(run.roll_rate[-5:]) < tol_rate))
+    return {"rolls": rolls, "roll_rates": rates, "recovered": over_grid(recovered, bool),
+            "peak_roll": over_grid(lambda run: np.max(np.abs(run.roll))),
+            "final_pitch_rate": over_grid(lambda run: run.pitch_rate[-1]),
+            "final_roll": over_grid(lambda run: run.roll[-1]),
+            "fall_reasons": over_grid(lambda run: run.fall_reason, object)}
 
 
 def slice_at_pitch_rate(policy, pitch_rate: float, n: int = 41):
@@ -152,32 +150,34 @@ def fig7_policy(library, pitch_rate: float = FIG7_PITCH_RATE):
 
 # --- figures -------------------------------------------------------------------
 
+def _placement_contours(x, y, z, xlabel, title):
+    """Contours of the step roll z (len(x), len(y)) over x and the roll rate y."""
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    cs = ax.contour(x, y, z.T, levels=np.arange(-0.5, 0.51, 0.05), cmap="coolwarm")
+    ax.clabel(cs, fmt="%.2f", fontsize=7)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("roll velocity (rad/s)")
+    ax.set_title(title)
+    return fig, ax
 
 
 def fig7(policy, path, pitch_rate: float = FIG7_PITCH_RATE, params: RollParams = RollParams()):
     rolls, rates, z = slice_at_pitch_rate(policy, pitch_rate)
-    fig, ax = plt.subplots(figsize=(6.5, 5.5))
-    cs = ax.contour(rolls, rates, z.T, levels=np.arange(-0.5, 0.51, 0.05), cmap="coolwarm")
-    ax.clabel(cs, fmt="%.2f", fontsize=7)
+    fig, ax = _placement_contours(
+        rolls, rates, z, "roll (rad, + hip right of the stance foot)",
+        f"Fig. 7: lateral foot placement (rad, + right) at pitch velocity {pitch_rate} rad/s\n"
+        f"policy v = {policy.v} m/s")
     a = params.alpha
     x = np.linspace(-params.max_roll, params.max_roll, 50)
-    m = np.abs(-a * x) <= params.max_roll_rate
-    ax.plot(x[m], -a * x[m], "k-", lw=2, label=f"alpha direction (1, -alpha), alpha = sqrt(mgl/I) = {a:.2f}")
-    a2 = a * a
-    m2 = np.abs(-a2 * x) <= params.max_roll_rate
-    ax.plot(x[m2], -a2 * x[m2], "k:", lw=1, label=f"alpha = mgl/I = {a2:.2f} (as printed)")
-    ax.set_xlabel("roll (rad, + hip right of the stance foot)")
-    ax.set_ylabel("roll velocity (rad/s)")
-    ax.set_title(f"Fig. 7: lateral foot placement (rad, + right) at pitch velocity {pitch_rate} rad/s\n"
-                 f"policy v = {policy.v} m/s")
+    for alpha, style, lw, label in (
+            (a, "k-", 2, f"alpha direction (1, -alpha), alpha = sqrt(mgl/I) = {a:.2f}"),
+            (a * a, "k:", 1, f"alpha = mgl/I = {a * a:.2f} (as printed)")):
+        m = np.abs(-alpha * x) <= params.max_roll_rate
+        ax.plot(x[m], -alpha * x[m], style, lw=lw, label=label)
     ax.set_xlim(rolls[0], rolls[-1])
     ax.set_ylim(rates[0], rates[-1])
     ax.legend(loc="lower left", fontsize=7)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 110)
 
 
 def fig8(policy, path):
@@ -187,18 +187,11 @@ def fig8(policy, path):
     W, RR = np.meshgrid(ws, rates, indexing="ij")
     pts = np.stack([W.ravel(), np.zeros(W.size), RR.ravel()], axis=-1)
     z = policy.lookup(pts)["step_roll"].reshape(W.shape)
-    fig, ax = plt.subplots(figsize=(6.5, 5.5))
-    cs = ax.contour(ws, rates, z.T, levels=np.arange(-0.5, 0.51, 0.05), cmap="coolwarm")
-    ax.clabel(cs, fmt="%.2f", fontsize=7)
+    fig, ax = _placement_contours(ws, rates, z, "pitch velocity at TOP (rad/s)",
+                                  f"Fig. 8: lateral foot placement (rad, + right) at roll = 0\n"
+                                  f"policy v = {policy.v} m/s")
     ax.axvline(1.0, color="0.6", lw=0.8)
-    ax.set_xlabel("pitch velocity at TOP (rad/s)")
-    ax.set_ylabel("roll velocity (rad/s)")
-    ax.set_title(f"Fig. 8: lateral foot placement (rad, + right) at roll = 0\npolicy v = {policy.v} m/s")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 110)
 
 
 def fig8_gain(library, path):
@@ -214,11 +207,7 @@ def fig8_gain(library, path):
     ax.set_ylabel("d step_roll / d roll_rate at roll = 0 (s)")
     ax.set_title("Gain of lateral foot placement on roll velocity")
     ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 110)
 
 
 def fig7_recovery(rec, path):
@@ -233,15 +222,11 @@ def fig7_recovery(rec, path):
         ax.set_xlabel("initial roll (rad)")
         ax.set_title(f"start pitch rate {r['pitch_rate']:.2f} rad/s\n{int(ok.sum())} of {ok.size} recover",
                      fontsize=9)
-        ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("initial roll velocity (rad/s)")
     axes[0][0].legend(fontsize=7, loc="lower left")
     fig.suptitle(f"Closed loop from roll perturbations, policy v = {rec['policy_v']} m/s "
                  f"(equilibrium {rec['equilibrium_pitch_rate']:.2f} rad/s), 30 steps", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 110)
 
 
 def roll_figures(library, recovery, out_dir) -> list:
@@ -278,20 +263,20 @@ def claims(lib, recovery=None) -> dict:
            "alpha": alpha_check(RollParams()),
            "all_policies_plane_fit_r2": {str(p.v): plane_fit(p, p.equilibrium["top_pitch_rate"])["r2"]
                                          for p in sorted(lib.policies, key=lambda p: p.v)}}
+    def final_range(r):
+        return [float(np.nanmin(r["final_pitch_rate"])), float(np.nanmax(r["final_pitch_rate"]))]
     if recovery is not None:
         rec = recovery["recovered"]
         out["recovery"] = {"policy_v": recovery["policy_v"], "pitch_rate": recovery["pitch_rate"],
                            "recovered": int(rec.sum()), "of": int(rec.size),
                            "rolls": recovery["rolls"].tolist(), "roll_rates": recovery["roll_rates"].tolist(),
                            "map": rec.astype(int).tolist(),
-                           "final_pitch_rate_range": [float(np.nanmin(recovery["final_pitch_rate"])),
-                                                      float(np.nanmax(recovery["final_pitch_rate"]))],
+                           "final_pitch_rate_range": final_range(recovery),
                            "equilibrium_pitch_rate": recovery["equilibrium_pitch_rate"],
                            "other_initial_pitch_rates": [
                                {"pitch_rate": o["pitch_rate"], "recovered": int(o["recovered"].sum()),
                                 "of": int(o["recovered"].size), "map": o["recovered"].astype(int).tolist(),
-                                "final_pitch_rate_range": [float(np.nanmin(o["final_pitch_rate"])),
-                                                           float(np.nanmax(o["final_pitch_rate"]))]}
+                                "final_pitch_rate_range": final_range(o)}
                                for o in recovery.get("others", [])]}
     return out
 
