@@ -57,21 +57,9 @@ def fit_gain_scheduled(policy, window: float = 0.15) -> LinearLaw:
         sel = np.argsort(np.abs(axis - x_star))[:3]
     dx = axis[sel] - x_star
     u_star = np.array([e["step_angle"], e["ankle_torque"]])
-    K = np.zeros(2)
-    for i, name in enumerate(("step_angle", "ankle_torque")):
-        du = policy.actions[name][sel] - u_star[i]
-        K[i] = float(np.dot(dx, du) / np.dot(dx, dx))
+    K = np.array([np.dot(dx, policy.actions[name][sel] - u) / np.dot(dx, dx)
+                  for name, u in zip(("step_angle", "ankle_torque"), u_star)])
     return LinearLaw(policy.v, x_star, u_star, K, dict(e))
-
-
-def _step(x, u, p):
-    r = planar.step_map(np.asarray(x, dtype=float), u[..., 0], u[..., 1], p)
-    return r
-
-
-def _stage_cost(x, u, v, weights, p):
-    r = _step(x, u, p)
-    return costs.planar_cost(u[..., 0], u[..., 1], r.step_time, v, weights, p.leg_length)
 
 
 def _psd(M, floor):
@@ -92,11 +80,11 @@ def lqr_law(policy, params=planar.PlanarParams(), weights=costs.CostWeights(),
     z0 = np.concatenate([[x0], u_lin])
 
     def f(z):
-        r = _step(z[..., 0], z[..., 1:], params)
-        return r.next_pitch_rate
+        return planar.step_map(z[..., 0], z[..., 1], z[..., 2], params).next_pitch_rate
 
     def c(z):
-        return _stage_cost(z[..., 0], z[..., 1:], policy.v, weights, params)
+        r = planar.step_map(z[..., 0], z[..., 1], z[..., 2], params)
+        return costs.planar_cost(z[..., 1], z[..., 2], r.step_time, policy.v, weights, params.leg_length)
 
     n = 3
     E = np.eye(n) * h
@@ -120,15 +108,12 @@ class LinearLibrary:
     """Linear laws for every policy of a library, selected like the tables (nearest speed)."""
 
     def __init__(self, library, kind: str = "gain_scheduled"):
-        if kind == "gain_scheduled":
-            laws = [fit_gain_scheduled(p) for p in library.policies]
-        elif kind == "lqr":
-            laws = [lqr_law(p) for p in library.policies]
-        else:
+        make = {"gain_scheduled": fit_gain_scheduled, "lqr": lqr_law}.get(kind)
+        if make is None:
             raise ValueError(f"unknown linear law {kind!r}; use 'gain_scheduled' or 'lqr'")
         self.kind = kind
         self.library = library
-        self.laws = laws
+        self.laws = [make(p) for p in library.policies]
 
     def by_v(self, v: float) -> LinearLaw:
         for law in self.laws:

@@ -196,10 +196,8 @@ def policy_filename(v: float) -> str:
 def write_index(directory, policies) -> Path:
     """Write ``index.json`` for a directory of saved policies (list of (PolicyTable, file sha))."""
     directory = Path(directory)
-    entries = []
-    for pol, sha in sorted(policies, key=lambda ps: ps[0].v):
-        entries.append({"file": policy_filename(pol.v), "v": pol.v, "sha256": sha,
-                        "metadata": pol.metadata})
+    entries = [{"file": policy_filename(pol.v), "v": pol.v, "sha256": sha, "metadata": pol.metadata}
+               for pol, sha in sorted(policies, key=lambda ps: ps[0].v)]
     model = policies[0][0].model if policies else ""
     index = {"format_version": FORMAT_VERSION, "model": model, "policies": entries}
     path = directory / INDEX_NAME
@@ -309,6 +307,4 @@ class BlendedPolicy:
         return {k: np.clip((1 - self.weight) * a[k] + self.weight * b[k],
                            np.minimum(a[k], b[k]), np.maximum(a[k], b[k])) for k in a}
 
-    def action(self, *state) -> tuple:
-        out = self.lookup(np.asarray(state, dtype=float))
-        return tuple(float(out[k]) for k in self.action_names)
+    action = PolicyTable.action

@@ -21,7 +21,7 @@ cost-to-go; after that touchdown the standing law runs every 1 ms.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -46,9 +46,7 @@ class StandingSpec:
     fail_cost: float = 1e3
 
     def to_dict(self) -> dict:
-        return {"theta_range": list(self.theta_range), "omega_range": list(self.omega_range),
-                "n_theta": self.n_theta, "n_omega": self.n_omega, "torque_step": self.torque_step,
-                "discount": self.discount, "weights": list(self.weights), "fail_cost": self.fail_cost}
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
 
 def stance_tick(theta, omega, tau, p: planar.PlanarParams = planar.PlanarParams()):
@@ -96,11 +94,8 @@ def design_standing_law(spec: StandingSpec = StandingSpec(), p: planar.PlanarPar
 
 def save_standing_law(table: PolicyTable, directory) -> None:
     """Write the standing law with an index, in the policy file format."""
-    from pathlib import Path
-    from .policy import policy_filename, write_index
-    out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
-    write_index(out, [(table, table.save(out / policy_filename(table.v)))])
+    from .design import save_library
+    save_library([table], directory)
 
 
 def load_standing_law(directory=None, p: planar.PlanarParams = planar.PlanarParams()) -> "StandingLaw":
@@ -200,7 +195,7 @@ def run_walk_stop_stand(walk_policy, law: StandingLaw, resume_policy=None, slow_
     sim = Simulator(p)
     sim.set_action(*walk_policy.action(0.0))
     active = walk_policy
-    log_t, log_th, log_om, log_tau, log_mode, tops = [], [], [], [], [], []
+    log, tops = [], []
     stop_t = rest_t = resume_t = float("nan")
     end = walk_for + 10.0 + stand_for + walk_again
     n = 0
@@ -234,10 +229,6 @@ def run_walk_stop_stand(walk_policy, law: StandingLaw, resume_policy=None, slow_
         if sim.at_boundary:
             n += 1
             if n % record_every == 0:
-                log_t.append(sim.time)
-                log_th.append(sim.theta)
-                log_om.append(sim.omega)
-                log_tau.append(sim.ankle_torque)
-                log_mode.append(MODE_CODE[sim.mode])
-    return StopStandRun(np.array(log_t), np.array(log_th), np.array(log_om), np.array(log_tau),
-                        np.array(log_mode), tops, stop_t, rest_t, resume_t, sim.fallen, sim.fall_reason)
+                log.append((sim.time, sim.theta, sim.omega, sim.ankle_torque, MODE_CODE[sim.mode]))
+    columns = [np.array(c) for c in zip(*log)] if log else [np.array([])] * 5
+    return StopStandRun(*columns, tops, stop_t, rest_t, resume_t, sim.fallen, sim.fall_reason)
