@@ -456,13 +456,10 @@ def plan(library, schedule, hold: float) -> list:
 
     Raises KeyError (with the library's velocities) for a v without a policy.
     """
-    segments = []
-    for i, v in enumerate(schedule):
-        pol = library.by_v(v)
-        eq = pol.equilibrium
-        segments.append(Segment(i * hold, v, float(eq["forward_speed"]), float(eq["top_pitch_rate"]),
-                                policy=pol))
-    return segments
+    policies = [library.by_v(v) for v in schedule]
+    return [Segment(i * hold, v, float(pol.equilibrium["forward_speed"]),
+                    float(pol.equilibrium["top_pitch_rate"]), policy=pol)
+            for i, (v, pol) in enumerate(zip(schedule, policies))]
 
 
 def stop_all(children: dict, run: "Run") -> dict:
