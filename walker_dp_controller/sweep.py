@@ -21,59 +21,24 @@ Spec (YAML, see ``sweeps/paper_weights.yaml``)::
     solver: {discount: 0.99, method: policy_iteration}
     metrics: [equilibria, settle, energy, falls]   # the default; add `push` for push recovery
 
-Settings of the planar model (name, unit, valid range; default = the paper's):
+The settings of the planar model are :data:`PLANAR_SETTINGS` (name, unit,
+valid range, meaning); only ratios of the weights shape a policy, so
+``velocity`` is best held fixed while ``torque`` and ``swing`` are swept.
+The sweepable models are the registered walkers (:mod:`walker_sim.walkers`)
+whose body has a :class:`SweepModel` factory in ``SWEEP_BODIES``; a metric
+is a :class:`Metric` of the model's ``metrics`` (it declares its columns, so
+the table header is known before any cell runs).
 
-===================  ======  ==============  =====================================
-name                 unit    range           meaning
-===================  ======  ==============  =====================================
-``torque``           -       [0, 1e6]        w_torque of eq. (3) (paper 10)
-``swing``            -       [0, 1e6]        w_swing of eq. (3) (paper 1)
-``velocity``         -       (0, 1e6]        w_velocity of eq. (3) (paper 10)
-``mass``             kg      (0, 1e3]        hip point mass (paper 1)
-``leg_length``       m       (0, 10]         leg length (paper 1)
-``torque_limit``     N m     (0, 10]         ankle torque bound |tau| (paper 1)
-``n_states``         -       [5, 2001]       pitch-rate grid points over [0, 3] rad/s
-``step_angle_step``  rad     (0, 0.25]       step-angle resolution; must divide 1 rad
-``torque_step``      N m     (0, 1]          torque resolution; must divide 2 x limit
-===================  ======  ==============  =====================================
-
-Only ratios of the weights shape a policy (scaling all three scales the cost),
-so ``velocity`` is best held fixed while ``torque`` and ``swing`` are swept.
-The torso weight (eq. 5) does not enter the planar cost; the torso models
-will add it to their own setting table.
-
-Extending: the sweepable models are the registered walkers
-(:mod:`walker_sim.walkers`) whose body has a :class:`SweepModel` factory in
-``SWEEP_BODIES`` (its settings table, how a cell builds its transition
-table, solves and evaluates, from the walker's model and problem modules);
-a metric is a :class:`Metric` appended to the model's ``metrics`` (it
-declares its columns, so the table header is known before any cell runs).
-The torso and roll walkers are meant to plug in that way; this build ships the planar model, its four default metrics
-(``equilibria``, ``settle``, ``energy``, ``falls``) and the optional
-``push`` metric (largest hip push recovered, from
-:mod:`walker_dp_controller.analysis.robustness.planar`), chosen with ``metrics:`` in the spec.
-
-Engine and results:
-
-* a task per cell (``evaluate_cell``); the transition table depends only on
-  (model parameters, grid), so each worker process keeps the tables it built
-  in a small cache and reuses them for the cells of the same group.  A cell's
-  numbers never depend on whether its table came from the cache: the table is
-  a deterministic function of (parameters, grid).
-* ``DIR/results.csv``: one row per (cell, velocity), floats written with
-  ``repr`` so they read back bit-exact.  Rows are appended (and fsync'ed) as
-  cells finish; a rerun with the same spec skips the cells already there.
-  At the end the file is rewritten sorted by (cell_index, v), so its bytes
-  are the same whatever the scheduling.
-* ``DIR/timings.csv``: seconds per cell and the worker that ran it (not part
-  of the results, so the results stay scheduling-independent).
-* ``DIR/spec.json``: the normalised spec; a rerun with a different spec in
-  the same DIR is refused.
+Engine and results (``DIR/results.csv``, one row per (cell, velocity),
+floats as ``repr``, appended as cells finish and sorted at the end;
+``DIR/timings.csv``; ``DIR/spec.json``), the metrics' definitions and how
+to extend the sweep: ``docs/sweep.md``.
 """
 from __future__ import annotations
 
 import csv
 import hashlib
+import importlib.util
 import io
 import itertools
 import json
@@ -176,17 +141,14 @@ class SweepModel:
     defaults: Callable
     design: Callable
     default_metrics: tuple = ()   # names computed when a spec does not list `metrics`
-    optional_metrics: dict = field(default_factory=dict)  # name -> () -> Metric or raises SweepError
     unused: dict = field(default_factory=dict)  # setting names this model does not use -> why (the error says)
 
     def metric(self, name: str) -> Metric:
         for m in self.metrics:
             if m.name == name:
                 return m
-        if name in self.optional_metrics:
-            return self.optional_metrics[name]()
         raise SweepError(f"unknown metric {name!r} for model {self.name}; metrics: "
-                         f"{', '.join([m.name for m in self.metrics] + list(self.optional_metrics))}")
+                         f"{', '.join(m.name for m in self.metrics)}")
 
     def columns(self, metric_names=None) -> list:
         ms = [self.metric(n) for n in (metric_names or self.default_metrics)]
@@ -252,29 +214,26 @@ def _planar_defaults(walker) -> dict:
     return {s.name: getattr(objs[s.group], s.field) for s in PLANAR_SETTINGS.values()}
 
 
-def _planar_design(problem, table, terms, v, options):
-    """One DP solve as design.design_policy does, but a policy that falls walking
-    from standing is kept and flagged (its equilibrium is nan) instead of raised."""
-    from .dp.solver import solve
-    from .problems.planar import planar_equilibrium
+def _design(problem, table, terms, v, options):
+    """One v of :func:`walker_dp_controller.design.design_library`, from the cell's table and cost terms,
+    except that a policy falling walking from standing is kept and flagged (its equilibrium is nan)."""
+    from .design import solve_all
     from .policy import PolicyTable
-    values, policy, iterations = solve(table, problem.cost(terms, v), options)
-    acts = table.actions[policy]
+    ((values, pi, iterations, _),) = solve_all(table, problem, terms, [v], options)
+    ((values, acts, info),) = problem.refine(table, [v], [(values, pi)], options)
     pol = PolicyTable(
         model=problem.model, v=float(v), state_names=problem.state_names,
         state_axes=table.state_grid.axes, action_names=problem.action_names,
         actions={n: acts[:, i] for i, n in enumerate(problem.action_names)}, value=values,
-        metadata={"params": problem.params.to_dict(), "weights": problem.weights_dict(),
-                  "discount": options.discount, "grid": problem.grid.to_dict(),
-                  "solver": {"method": options.method, "iterations": int(iterations)},
-                  "fail_cost": options.fail_cost})
+        metadata=dict(problem.metadata(options), **problem.policy_metadata(table, pi),
+                      solver={"method": options.method, "iterations": iterations, **info}))
     try:
-        pol.metadata["equilibrium"] = planar_equilibrium(pol, problem.params)
+        pol.metadata["equilibrium"] = problem.equilibria([pol], table, [(values, pi)])[0]
         return pol, False
     except RuntimeError:
-        nan = float("nan")
-        pol.metadata["equilibrium"] = {"top_pitch_rate": nan, "forward_speed": nan, "step_angle": nan,
-                                       "ankle_torque": nan, "step_time": nan, "stable": False}
+        nan = dict.fromkeys(("top_pitch_rate", "forward_speed", "step_angle", "ankle_torque", "step_time"),
+                            float("nan"))
+        pol.metadata["equilibrium"] = {**nan, "stable": False}
         return pol, True
 
 
@@ -304,9 +263,7 @@ def _metric_equilibria(ctx: CellContext):
     for v, pol in ctx.policies.items():
         e = pol.equilibrium
         if ctx.fell_from_standing[v]:
-            per_v[v] = {"fell_from_standing": 1, "top_pitch_rate": None, "forward_speed": None,
-                        "step_angle": None, "ankle_torque": None, "step_time": None, "stable": None,
-                        "energy_per_metre": None}
+            per_v[v] = {**dict.fromkeys(PLANAR_METRICS[0].velocity_columns), "fell_from_standing": 1}
             continue
         speeds.append(e["forward_speed"])
         per_v[v] = {"fell_from_standing": 0, "top_pitch_rate": e["top_pitch_rate"],
@@ -342,26 +299,15 @@ def _metric_settle(ctx: CellContext):
     from .closed_loop import settle_table
     run = _schedule_run(ctx)
     rows = settle_table(run)
-    per_v = {v: {"settle_steps": None, "schedule_segments": 0} for v in ctx.policies}
-    unsettled = 0
-    total = 0
-    penalised = 0
+    steps = {v: [] for v in ctx.policies}     # steps to settle (None: never) of the segments entering v
     for r in rows:
-        v = min(ctx.policies, key=lambda u: abs(u - r["v"]))
-        d = per_v[v]
-        d["schedule_segments"] += 1
-        if r["steps_to_settle"] is None:
-            unsettled += 1
-            penalised += r["steps_in_segment"] + 1
-            d["settle_unsettled"] = True
-        else:
-            total += r["steps_to_settle"]
-            penalised += r["steps_to_settle"]
-            if not d.get("settle_unsettled"):
-                d["settle_steps"] = max(d["settle_steps"] or 0, r["steps_to_settle"])
-    for d in per_v.values():
-        if d.pop("settle_unsettled", False):
-            d["settle_steps"] = None
+        steps[min(ctx.policies, key=lambda u: abs(u - r["v"]))].append(r["steps_to_settle"])
+    per_v = {v: {"settle_steps": max(s) if s and None not in s else None, "schedule_segments": len(s)}
+             for v, s in steps.items()}
+    done = [r["steps_to_settle"] for r in rows]
+    unsettled = done.count(None)
+    total = sum(n for n in done if n is not None)
+    penalised = sum(r["steps_in_segment"] + 1 if n is None else n for r, n in zip(rows, done))
     cell = {"settle_steps_total": None if unsettled else total, "settle_steps_penalised": penalised,
             "unsettled_segments": unsettled,
             "schedule_fell": int(run.fell)}
@@ -386,17 +332,6 @@ def _metric_falls(ctx: CellContext):
     n = sum(int(f) for f in ctx.fell_from_standing.values()) + int(run.fell)
     return {"falls": n}, {}
 
-
-PLANAR_METRICS = [
-    Metric("equilibria", ("fell_from_standing", "top_pitch_rate", "forward_speed", "step_angle",
-                          "ankle_torque", "step_time", "stable", "energy_per_metre"),
-           ("speed_min", "speed_max", "speed_range", "policies_falling"), _metric_equilibria),
-    Metric("settle", ("settle_steps", "schedule_segments"),
-           ("settle_steps_total", "settle_steps_penalised", "unsettled_segments", "schedule_fell"),
-           _metric_settle),
-    Metric("energy", (), ("schedule_energy_per_metre", "schedule_distance"), _metric_energy),
-    Metric("falls", (), ("falls",), _metric_falls),
-]
 
 def _metric_push(ctx: CellContext):
     """Largest hip push recovered from each policy's equilibrium (analysis.robustness.planar.max_push).
@@ -423,23 +358,25 @@ def _metric_push(ctx: CellContext):
             per_v)
 
 
-def _push_metric() -> Metric:
-    try:
-        from .analysis.robustness import planar as robustness
-        robustness.max_push, robustness.RobustnessSpec  # noqa: B018 - the API this metric uses
-    except (ImportError, AttributeError) as e:
-        raise SweepError(f"the push metric needs walker_dp_controller.analysis.robustness.planar.max_push, "
-                         f"which this build lacks ({e}); leave `push` out of `metrics`") from None
-    return Metric("push", ("push_forward", "push_backward"), ("push_forward_min", "push_backward_min"),
-                  _metric_push)
+PLANAR_METRICS = [
+    Metric("equilibria", ("fell_from_standing", "top_pitch_rate", "forward_speed", "step_angle",
+                          "ankle_torque", "step_time", "stable", "energy_per_metre"),
+           ("speed_min", "speed_max", "speed_range", "policies_falling"), _metric_equilibria),
+    Metric("settle", ("settle_steps", "schedule_segments"),
+           ("settle_steps_total", "settle_steps_penalised", "unsettled_segments", "schedule_fell"),
+           _metric_settle),
+    Metric("energy", (), ("schedule_energy_per_metre", "schedule_distance"), _metric_energy),
+    Metric("falls", (), ("falls",), _metric_falls),
+    Metric("push", ("push_forward", "push_backward"), ("push_forward_min", "push_backward_min"),
+           _metric_push),
+]
 
 
 def _planar_model(walker) -> SweepModel:
     """The sweep of a walker on the planar body (its params and problem modules from the registry)."""
     return SweepModel(walker.name, PLANAR_SETTINGS, PLANAR_METRICS, partial(_planar_make, walker),
-                      partial(_planar_group, walker), partial(_planar_defaults, walker), _planar_design,
-                      default_metrics=("equilibria", "settle", "energy", "falls"),
-                      optional_metrics={"push": _push_metric}, unused=PLANAR_UNUSED)
+                      partial(_planar_group, walker), partial(_planar_defaults, walker), _design,
+                      default_metrics=("equilibria", "settle", "energy", "falls"), unused=PLANAR_UNUSED)
 
 
 #: body (walker_sim model) -> SweepModel factory of a walker on it; the bodies that can be swept
@@ -473,6 +410,12 @@ def _num_list(value, what, positive=True):
     return out
 
 
+def _check_keys(raw: dict, allowed, what: str):
+    extra = [k for k in raw if k not in allowed]
+    if extra:
+        raise SweepError(f"unknown {what} key(s) {', '.join(map(str, extra))}; allowed: {', '.join(allowed)}")
+
+
 def _check_setting_name(model: SweepModel, name, where):
     if name in model.settings:
         return
@@ -487,9 +430,7 @@ def normalise_spec(raw) -> dict:
     from .closed_loop import FIG6_HOLD, FIG6_SCHEDULE
     if not isinstance(raw, dict):
         raise SweepError(f"a sweep spec is a mapping with keys {', '.join(SPEC_KEYS)}; got {type(raw).__name__}")
-    extra = [k for k in raw if k not in SPEC_KEYS]
-    if extra:
-        raise SweepError(f"unknown spec key(s) {', '.join(map(str, extra))}; allowed: {', '.join(SPEC_KEYS)}")
+    _check_keys(raw, SPEC_KEYS, "spec")
     model = get_model(raw.get("model", next(iter(SWEEP_MODELS))))
     if "velocities" not in raw:
         raise SweepError("the spec needs `velocities:`, the desired velocities v (m/s) solved in every cell")
@@ -500,9 +441,7 @@ def normalise_spec(raw) -> dict:
     sched = raw.get("schedule") or {}
     if not isinstance(sched, dict):
         raise SweepError("schedule must be a mapping with `velocities` (list, m/s) and `hold` (s)")
-    bad = [k for k in sched if k not in ("velocities", "hold")]
-    if bad:
-        raise SweepError(f"unknown schedule key(s) {', '.join(map(str, bad))}; allowed: velocities, hold")
+    _check_keys(sched, ("velocities", "hold"), "schedule")
     sv = _num_list(sched.get("velocities", list(FIG6_SCHEDULE)), "schedule.velocities")
     missing = [v for v in sv if v not in vs]
     if missing:
@@ -533,9 +472,7 @@ def normalise_spec(raw) -> dict:
     solver_raw = raw.get("solver") or {}
     if not isinstance(solver_raw, dict):
         raise SweepError("solver must be a mapping with `discount` and `method`")
-    bad = [k for k in solver_raw if k not in ("discount", "method")]
-    if bad:
-        raise SweepError(f"unknown solver key(s) {', '.join(map(str, bad))}; allowed: discount, method")
+    _check_keys(solver_raw, ("discount", "method"), "solver")
     discount = solver_raw.get("discount", 0.99)
     if isinstance(discount, bool) or not isinstance(discount, (int, float)) or not (0 < discount < 1):
         raise SweepError(f"solver.discount must be in (0, 1), got {discount!r}")
@@ -598,18 +535,14 @@ def expand_cells(spec: dict) -> list:
     base = dict(model.defaults())
     base.update(spec["fixed"])
     names = list(spec["axes"])
+    metrics = spec.get("metrics", list(model.default_metrics))
     cells = []
     for i, combo in enumerate(itertools.product(*(spec["axes"][n] for n in names))):
-        values = dict(base)
-        values.update(zip(names, combo))
-        metrics = spec.get("metrics", list(model.default_metrics))
-        ident = {"model": model.name, "values": values, "velocities": spec["velocities"],
-                 "schedule": spec["schedule"], "solver": spec["solver"], "format_version": FORMAT_VERSION,
-                 "metrics": metrics}
-        cid = hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
-        cells.append({"cell_index": i, "cell_id": cid, "model": model.name, "values": values,
-                      "velocities": spec["velocities"], "schedule": spec["schedule"],
-                      "solver": spec["solver"], "metrics": metrics})
+        cell = {"model": model.name, "values": {**base, **dict(zip(names, combo))},
+                "velocities": spec["velocities"], "schedule": spec["schedule"], "solver": spec["solver"],
+                "metrics": metrics}
+        ident = json.dumps({**cell, "format_version": FORMAT_VERSION}, sort_keys=True)
+        cells.append({"cell_index": i, "cell_id": hashlib.sha256(ident.encode()).hexdigest()[:16], **cell})
     return cells
 
 
@@ -659,14 +592,8 @@ def evaluate_cell(cell: dict) -> dict:
         cell_cols.update(c)
         for v, d in pv.items():
             per_v[v].update(d)
-    rows = []
-    for v in cell["velocities"]:
-        row = {"cell_id": cell["cell_id"], "cell_index": cell["cell_index"], "model": cell["model"]}
-        row.update(values)
-        row["v"] = v
-        row.update(per_v[v])
-        row.update(cell_cols)
-        rows.append(row)
+    rows = [{"cell_id": cell["cell_id"], "cell_index": cell["cell_index"], "model": cell["model"], **values,
+             "v": v, **per_v[v], **cell_cols} for v in cell["velocities"]]
     return {"rows": rows, "seconds": time.perf_counter() - t0, "table_built": built, "pid": os.getpid()}
 
 
@@ -675,9 +602,7 @@ def evaluate_cell(cell: dict) -> dict:
 def _fmt(x) -> str:
     if x is None:
         return ""
-    if isinstance(x, (bool, np.bool_)):
-        return str(int(x))
-    if isinstance(x, (int, np.integer)):
+    if isinstance(x, (bool, np.bool_, int, np.integer)):
         return str(int(x))
     if isinstance(x, (float, np.floating)):
         x = float(x)
@@ -700,10 +625,6 @@ def read_results(path) -> list:
         return []
     with path.open(newline="") as f:
         return list(csv.DictReader(f))
-
-
-def _sorted_key(row):
-    return (int(row["cell_index"]), float(row["v"]))
 
 
 def _load_done(out: Path, columns, cells) -> set:
@@ -729,15 +650,18 @@ def _load_done(out: Path, columns, cells) -> set:
     keep = {cid for cid, rs in groups.items()
             if cid in by_id and len(rs) == len(by_id[cid]["velocities"])
             and sorted(float(x[columns.index("v")]) for x in rs) == by_id[cid]["velocities"]}
+    _rewrite(path, columns, [r for r in rows if r[0] in keep])
+    return keep
+
+
+def _rewrite(path: Path, columns, rows):
+    """Replace the csv at ``path`` by the header ``columns`` and ``rows`` (lists of cells), atomically."""
     tmp = path.with_suffix(".csv.tmp")
     with tmp.open("w", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(columns)
-        for r in rows:
-            if r[0] in keep:
-                w.writerow(r)
+        w.writerows(rows)
     os.replace(tmp, path)
-    return keep
 
 
 def _finalise(out: Path, columns):
@@ -745,14 +669,8 @@ def _finalise(out: Path, columns):
     path = out / RESULTS_NAME
     with path.open(newline="") as f:
         rows = list(csv.DictReader(f))
-    rows.sort(key=_sorted_key)
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as f:
-        w = csv.writer(f, lineterminator="\n")
-        w.writerow(columns)
-        for r in rows:
-            w.writerow([r[c] for c in columns])
-    os.replace(tmp, path)
+    rows.sort(key=lambda r: (int(r["cell_index"]), float(r["v"])))
+    _rewrite(path, columns, [[r[c] for c in columns] for r in rows])
 
 
 def _append(path: Path, text: str):
@@ -782,14 +700,6 @@ def prepare_out(spec: dict, out) -> tuple:
 
 
 # --- the engine --------------------------------------------------------------
-
-def _bokeh_available() -> bool:
-    try:
-        import bokeh  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
 
 WAIT_FOR_WORKERS_S = 60.0  # s a user's scheduler may take to get its first worker
 
@@ -831,7 +741,7 @@ def dashboard_line(client, embedded: bool) -> str:
     if "dashboard" not in services:
         return "Dask dashboard: not served by this scheduler; progress is shown below"
     line = f"Dask dashboard: {client.dashboard_link}"
-    if embedded and not _bokeh_available():
+    if embedded and importlib.util.find_spec("bokeh") is None:
         line += ("  (bokeh is not installed, so that page only says so: `pip install bokeh` "
                  "for the live task view; progress is shown below)")
     return line

@@ -69,9 +69,7 @@ def load_cells(directory):
         c["energy_per_metre"].append(_f(r["energy_per_metre"]))
         c["fell_from_standing"].append(int(r["fell_from_standing"] or 0))
     out = sorted(cells.values(), key=lambda c: c["cell_index"])
-    n_expected = 1
-    for vals in spec["axes"].values():
-        n_expected *= len(vals)
+    n_expected = math.prod(len(vals) for vals in spec["axes"].values())
     spec["_complete"] = len(out) == n_expected
     spec["_n_expected"] = n_expected
     return spec, out
@@ -186,11 +184,8 @@ def _slice_axes(spec, cells):
     kx = multi[0]
     ky = multi[1] if len(multi) > 1 else None
     kr = multi[2] if len(multi) > 2 else None
-    others = {}
-    for k, vals in spec["axes"].items():
-        if k in (kx, ky, kr):
-            continue
-        others[k] = float(defaults[k]) if float(defaults[k]) in vals else vals[0]
+    others = {k: float(defaults[k]) if float(defaults[k]) in vals else vals[0]
+              for k, vals in spec["axes"].items() if k not in (kx, ky, kr)}
     sl = [c for c in cells if all(c[k] == v for k, v in others.items())]
     return kx, ky, kr, others, sl
 
@@ -349,33 +344,24 @@ def summary(spec, cells, figures=()) -> str:
                                 + "."))
                 lines += ["", "Over all the cells (other model parameters too):", ""]
             dom = [c for c in ok if dominates(c, p)]
-            on_front = not dom
-            ranks = []
-            for k, label, sign in OBJECTIVES:
-                vals = np.array([sign * c[k] for c in ok])
-                better = int(np.sum(vals > sign * p[k] + 1e-12))
-                ranks.append(f"{label}: {better} of {len(ok)} feasible cells do better")
+            ranks = [f"{label}: {sum(sign * c[k] > sign * p[k] + 1e-12 for c in ok)} of {len(ok)} feasible "
+                     "cells do better" for k, label, sign in OBJECTIVES]
             lines.append(("The paper's cell is **on the front** (no feasible cell beats it in all three "
-                          "objectives at once)." if on_front else
+                          "objectives at once)." if not dom else
                           f"The paper's cell is **dominated** by {len(dom)} feasible cell(s) (better or "
                           f"equal in all three objectives, better in one)."))
             lines += ["", *[f"- {r}" for r in ranks], ""]
             if dom:
-                lines += ["Cells that dominate it (up to 8, by speed range):", ""] + head
-                for c in sorted(dom, key=lambda c: -c["speed_range"])[:8]:
-                    lines.append(_cell_row(spec, c))
-                lines.append("")
+                lines += ["Cells that dominate it (up to 8, by speed range):", "", *head,
+                          *(_cell_row(spec, c) for c in sorted(dom, key=lambda c: -c["speed_range"])[:8]), ""]
     else:
         lines += ["The paper's weights are not among the cells of this sweep.", ""]
-    lines += [f"## Non-dominated cells ({len(front)})", ""] + head
-    for c in sorted(front, key=lambda c: -c["speed_range"]):
-        lines.append(_cell_row(spec, c, " (paper)" if c in paper else ""))
-    lines.append("")
+    lines += [f"## Non-dominated cells ({len(front)})", "", *head,
+              *(_cell_row(spec, c, " (paper)" if c in paper else "")
+                for c in sorted(front, key=lambda c: -c["speed_range"])), ""]
     bad = [c for c in cells if not feasible(c)]
     if bad:
-        lines += [f"## Infeasible cells ({len(bad)})", ""] + head
-        for c in bad[:20]:
-            lines.append(_cell_row(spec, c))
+        lines += [f"## Infeasible cells ({len(bad)})", "", *head, *(_cell_row(spec, c) for c in bad[:20])]
         if len(bad) > 20:
             lines.append(f"| ... {len(bad) - 20} more | | | | | |")
         lines.append("")
