@@ -81,7 +81,6 @@ def test_report_tables_and_cross_check():
     rep.add("# T", "", rep.generated("walker_dp robustness --model x", 12.4), "")
     rows = [_Row(0.5, 0.1234, 1.0), _Row(10.0, 1.5, 2.5)]
     rep.policy_table(rows, ["x (rad/s)", "note"], lambda i, r: [f"{r.x:.3f}", f"row {i}"], "---:|---|")
-    rep.add("")
     checks = [("v=0.5", ("push a", True, True)), ("v=0.5", ("push b", True, False)),
               ("v=10", ("push c", False, True))]
     rep.cross_check(checks, lambda agree, n: f"agrees in **{agree} of {n}**.", limit=1)
@@ -145,8 +144,9 @@ def test_every_walker_has_metrics_on_the_one_scaffold():
         m = robustness.metrics_module(name)
         assert m.__name__.endswith("." + walkers.body_of(name))
         assert m.Report is core.Report and m.Figures is core.Figures and issubclass(m.Spec, core.SpecBase)
-        for hook in ("evaluate", "format_report", "write_figures", "report_stem"):
+        for hook in ("evaluate_library", "format_report", "write_figures"):
             assert callable(getattr(m, hook))
+        assert isinstance(m.REPORT_STEM, str)
     assert robustness.metrics_module("torso-vertical") is torso
     assert {n: str(robustness.default_out(n)) for n in walkers.names()} == {
         "planar": "docs/robustness.md", "torso": "docs/robustness_torso.md",

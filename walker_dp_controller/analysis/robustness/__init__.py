@@ -9,10 +9,11 @@ its metrics and differ by their policy folder (``torso-vertical``: the torso
 metrics on ``policies/torso_vertical``, its own report and figure names).
 
 A metrics module provides ``CONTROLLERS`` (the control laws it compares),
-``Spec`` (a :class:`.core.SpecBase` dataclass), ``evaluate(library,
-controllers, spec, progress)``, ``report_stem(walker)`` (the report's file
-stem and figure prefix), ``format_report(results, spec, seconds, command,
-stem)`` and ``write_figures(results, spec, out_dir, stem)``.
+``Spec`` (a :class:`.core.SpecBase` dataclass), ``evaluate_library(library,
+[controllers,] spec, progress=...)`` (``controllers`` where it compares
+several), ``REPORT_STEM`` (the report's file stem and figure prefix, a format
+string of the walker's ``policy_dir``), ``format_report(results, spec,
+seconds, command, stem)`` and ``write_figures(results, spec, out_dir, stem)``.
 """
 from __future__ import annotations
 
@@ -39,7 +40,12 @@ def metrics_module(model: str) -> ModuleType:
 
 def default_out(model: str) -> Path:
     """Where ``walker_dp robustness --model MODEL`` writes its report by default: ``docs/<stem>.md``."""
-    return Path("docs") / f"{metrics_module(model).report_stem(check_model(model))}.md"
+    return Path("docs") / f"{report_stem(model)}.md"
+
+
+def report_stem(model: str) -> str:
+    """The report's file stem and figure prefix of walker ``model``."""
+    return metrics_module(model).REPORT_STEM.format(policy_dir=check_model(model).policy_dir)
 
 
 def _controllers(model: str, metrics: ModuleType, given) -> list:
@@ -63,14 +69,13 @@ def run_command(args) -> int:
     :func:`default_out`), ``controllers`` (None: all the walker has),
     ``quick``, ``no_sim_check``, ``quiet``.  Bad input raises CliError.
     """
-    walker = check_model(args.model)
     metrics = metrics_module(args.model)
     kinds = _controllers(args.model, metrics, args.controllers)
     lib = load_library(args.model, args.policies)
     spec = metrics.Spec.quick() if args.quick else metrics.Spec()
     if args.no_sim_check:
         spec = spec.without_sim_check()
-    stem = metrics.report_stem(walker)
+    stem = report_stem(args.model)
     out = Path(args.out) if args.out is not None else default_out(args.model)
     t0 = time.perf_counter()
 
@@ -79,7 +84,9 @@ def run_command(args) -> int:
             at = "" if v is None else f" v={v:g}"     # the torso loop batches every policy at once
             print(f"  {kind}{at} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
 
-    results = metrics.evaluate(lib, kinds, spec, progress)
+    evaluate = metrics.evaluate_library
+    results = (evaluate(lib, kinds, spec, progress=progress) if len(metrics.CONTROLLERS) > 1
+               else evaluate(lib, spec, progress=progress))
     written = metrics.write_figures(results, spec, out.parent / "figures", stem)
     command = f"walker_dp robustness --model {args.model}" + (" --quick" if args.quick else "")
     text = metrics.format_report(results, spec, time.perf_counter() - t0, command, stem)

@@ -55,6 +55,7 @@ from .core import Figures, Report, SpecBase, closed_loop, ge, intervals, most_co
 
 P = PlanarParams()
 CONTROLLERS = CONTROLLER_TYPES    # the control laws compared (the other walkers: the DP tables only)
+REPORT_STEM = "robustness"        # docs/robustness.md, figures/robustness_*.png: the first report
 
 
 @dataclass(frozen=True)
@@ -140,12 +141,6 @@ def basin(law, x_star: float, spec: RobustnessSpec = RobustnessSpec(), params: P
     return grid, r.alive & (np.abs(r.final - x_star) <= spec.tol)
 
 
-def _fall_name(r: Rollout, x_star, tol) -> str:
-    if not r.alive[0]:
-        return pert.REASONS[int(r.reason[0])]
-    return "not_recovered" if abs(r.final[0] - x_star) > tol else "ok"
-
-
 def max_push(law, x_star: float, direction: int, spec: RobustnessSpec = RobustnessSpec(),
              params: PlanarParams = P):
     """Largest push (N s, magnitude) in ``direction`` (+1 forward, -1 backward) recovered; and what fails beyond."""
@@ -159,7 +154,8 @@ def max_push(law, x_star: float, direction: int, spec: RobustnessSpec = Robustne
     why = "beyond scan"
     if fail is not None:
         r = rollout(law, [x_star], spec.push_steps, params, push=sgn * fail, push_phase=spec.push_phase)
-        why = _fall_name(r, x_star, spec.tol)
+        why = (pert.REASONS[int(r.reason[0])] if not r.alive[0]
+               else "not_recovered" if abs(r.final[0] - x_star) > spec.tol else "ok")
     return val, why
 
 
@@ -366,20 +362,6 @@ def evaluate_library(library, controllers=CONTROLLER_TYPES, spec: RobustnessSpec
     return out
 
 
-def _fmt_intervals(iv) -> str:
-    return ", ".join(f"{a:.2f}-{b:.2f}" for a, b in iv) if iv else "none"
-
-
-def evaluate(library, controllers, spec: RobustnessSpec, progress=None) -> dict:
-    """The scaffold's hook: :func:`evaluate_library`."""
-    return evaluate_library(library, controllers, spec, progress=progress)
-
-
-def report_stem(walker) -> str:
-    """The report's file stem (``docs/<stem>.md``) and figure prefix: the planar report is the first one."""
-    return "robustness"
-
-
 def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: str,
                   stem: str = "robustness") -> str:
     """Markdown report of :func:`evaluate_library`'s results (figures ``figures/<stem>_*.png``)."""
@@ -387,27 +369,22 @@ def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: 
     first = results[kinds[0]]
     rep = Report()
     add = rep.add
-    add("# Robustness of the planar walker")
-    add("")
+    add("# Robustness of the planar walker", "")
     add(f"{rep.generated(command, seconds)} (2-core machine); deterministic: rerunning gives "
         "the same numbers. Pure core only (`walker_dp_controller/analysis/robustness/planar.py`, "
         "`walker_sim/perturbations.py`). The torso and roll walkers have their own reports "
-        "(`docs/robustness_torso.md`, `docs/robustness_roll.md`).")
-    add("")
+        "(`docs/robustness_torso.md`, `docs/robustness_roll.md`).", "")
     names = {"dp": "`dp` = the shipped DP tables (the paper)",
              "gain_scheduled": "`gain_scheduled` = linear laws fitted to the tables at each equilibrium",
              "lqr": "`lqr` = discrete LQR on the linearised return map"}
     add("Controllers: " + ", ".join(names[k] for k in kinds) + " (`walker_dp_controller/control_laws.py`, "
         "`linear_laws.py`). Each row is one policy (one speed), started at its own equilibrium TOP pitch "
-        "rate x*.")
-    add("")
-    add("## Findings")
-    add("")
+        "rate x*.", "")
+    add("## Findings", "")
     for line in findings(results, spec):
         add(f"* {line}")
     add("")
-    add("## Protocol")
-    add("")
+    add("## Protocol", "")
     add(f"* Tolerance: within {spec.tol} rad/s of x*.")
     add(f"* Basin: {spec.basin_points} initial TOP rates over [0, 3] rad/s; converged = no fall and within "
         f"tolerance after {spec.basin_steps} steps.")
@@ -431,8 +408,7 @@ def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: 
     add("* Every loop uses the exact step map with the perturbation "
         "(`perturbed_step_map`, equal to the 1 ms simulator to 1e-13 rad/s)"
         + ("; the push and terrain thresholds are re-run on the 1 ms simulator (last section)." if spec.sim_check
-           else "."))
-    add("")
+           else "."), "")
 
     def table(title, header, cell, note=None):
         add(f"## {title}", "")
@@ -441,47 +417,39 @@ def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: 
         rep.policy_table(first, ["x* (rad/s)"] + [f"{k}{header}" for k in kinds],
                          lambda i, row: [f"{row.x_star:.3f}"] + [cell(results[k][i]) for k in kinds],
                          "---:|" + "---|" * len(kinds))
-        add("")
 
     def pushes(r):
         return f"{ge(r.push_forward, spec.push_max)} / {ge(r.push_backward, spec.push_max)}"
 
     table("Basin of attraction", " (fraction; converging x0 rad/s)",
-          lambda r: f"{r.basin_fraction:.2f}; {_fmt_intervals(r.basin_intervals)}",
+          lambda r: f"{r.basin_fraction:.2f}; "
+                    + (", ".join(f"{a:.2f}-{b:.2f}" for a, b in r.basin_intervals) or "none"),
           f"![basin](figures/{stem}_basin.png)")
-    add("## Largest push recovered")
-    add("")
+    add("## Largest push recovered", "")
     add("Beyond the limit the first failing push falls as: forward mostly "
         + _most(results, "push_forward_fails_by") + " (the next TOP rate would exceed 3 rad/s: the foot "
         "lifts off), backward mostly " + _most(results, "push_backward_fails_by") + ". The column *pushed-step "
         "limit* is the largest push that the pushed step itself survives with the equilibrium action "
         "(`step_push_limit`): no controller acts inside the pushed step, so no law with that action can "
-        "do better; a law reaching it recovers everything the physics allows.")
-    add("")
-    add(f"![push](figures/{stem}_push.png)")
-    add("")
+        "do better; a law reaching it recovers everything the physics allows.", "")
+    add(f"![push](figures/{stem}_push.png)", "")
     rep.policy_table(first, ["x* (rad/s)", "pushed-step limit fwd / back (N s)"]
                      + [f"{k} fwd / back (N s)" for k in kinds],
                      lambda i, row: [f"{row.x_star:.3f}", f"{ge(row.step_limit_forward, spec.push_max)} / "
                                      f"{ge(row.step_limit_backward, spec.push_max)}"]
                      + [pushes(results[k][i]) for k in kinds], "---:|---:|" + "---|" * len(kinds))
-    add("")
     add_clear = ("*Clearance* `l (1 - cos phi*)` is the swing foot's height at TOP at the equilibrium "
                  "step angle: a step up higher than the clearance of the step taken trips the walker, a step "
                  "down deeper misses the foothold (see `docs/planar_model.md`). *Energy climb* "
                  "`l^2 x*^2 / (2 g)` is the rise the TOP kinetic energy pays for (the ankle adds work on top): "
                  "the falls are `no_top` (a step up the walker cannot get over) long before the clearance.")
-    add("## Terrain amplitude walked for %d steps" % spec.terrain_steps)
-    add("")
-    add(add_clear)
-    add("")
-    add(f"![terrain](figures/{stem}_terrain.png)")
-    add("")
+    add("## Terrain amplitude walked for %d steps" % spec.terrain_steps, "")
+    add(add_clear, "")
+    add(f"![terrain](figures/{stem}_terrain.png)", "")
     rep.policy_table(first, ["clearance (mm)", "energy climb (mm)"] + [f"{k} (mm; fails by)" for k in kinds],
                      lambda i, row: [f"{row.clearance * 1000:.1f}", f"{row.energy_climb * 1000:.1f}"]
                      + [f"{results[k][i].terrain * 1000:.1f}; {results[k][i].terrain_fails_by}" for k in kinds],
                      "---:|---:|" + "---|" * len(kinds))
-    add("")
     table("Model mismatch tolerated", " mass x / leg length x / torque limit x",
           lambda r: (f"{r.mass[0]:.2f}-{r.mass[1]:.2f} / {r.leg_length[0]:.2f}-{r.leg_length[1]:.2f} / "
                      f">= {r.torque_limit:.2f}"),
@@ -495,8 +463,7 @@ def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: 
           f"all steps and seeds at sigma = {spec.noise_rms_sigma} rad/s; *falls* where some seed falls at "
           "that sigma.\n\n"
           f"![noise](figures/{stem}_noise.png)")
-    add("## Summary (over all speeds)")
-    add("")
+    add("## Summary (over all speeds)", "")
     rep.table("controller | basin fraction mean / min | push fwd min (N s) | push back min (N s) | "
               "terrain min (mm) | mass range (intersection) | noise sigma min (rad/s)",
               "|---|---|---:|---:|---:|---|---:|",
@@ -505,7 +472,6 @@ def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: 
                 f"{min(r.terrain for r in rs) * 1000:.1f}",
                 f"{max(r.mass[0] for r in rs):.2f}-{min(r.mass[1] for r in rs):.2f}",
                 f"{min(r.noise for r in rs):.3f}"] for k, rs in results.items()))
-    add("")
     rep.cross_check(
         [(f"{k} v={r.v:g}", c) for k in kinds for r in results[k] for c in r.sim_checks],
         lambda agree, n: (

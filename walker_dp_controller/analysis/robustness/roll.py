@@ -43,6 +43,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from functools import partial
 from typing import NamedTuple
 
 import numpy as np
@@ -52,10 +53,11 @@ from walker_sim.models import roll
 from walker_sim.models.roll import RollParams
 from ...problems.roll import clip_action, policy_actions
 from .core import Figures, Report, SpecBase, closed_loop, intervals, inward as _inward, most_common, \
-    run_on_simulator, scan_thresholds
+    run_on_simulator, run_parts, scan_thresholds
 
 P = RollParams()
 CONTROLLERS = ("dp",)
+REPORT_STEM = "robustness_{policy_dir}"
 
 
 @dataclass(frozen=True)
@@ -231,15 +233,9 @@ def _experiments(x_star: float, spec: RollRobustnessSpec) -> dict:
 
 def _batch(law, parts, steps, params) -> list:
     """One rollout over the concatenated rows of ``parts`` (rollout kwargs); one Rollout per part."""
-    edges = np.cumsum([0] + [len(kw["x0"]) for kw in parts])
-    n = int(edges[-1])
-    cols = {"x0": np.zeros((n, 3)), "push": np.zeros((n, 2)), "noise": np.zeros((n, steps, 3)),
-            "mass": np.ones(n), "leg_length": np.ones(n), "torque_limit": np.ones(n)}
-    for kw, lo, hi in zip(parts, edges[:-1], edges[1:]):
-        for k, v in kw.items():
-            cols[k][lo:hi] = v
-    r = rollout(law, steps=steps, params=params, **cols)
-    return [Rollout(*(a[lo:hi] for a in r)) for lo, hi in zip(edges[:-1], edges[1:])]
+    return run_parts(parts, partial(rollout, law, steps=steps, params=params),
+                     {"x0": None, "push": lambda n: np.zeros((n, 2)), "noise": lambda n: np.zeros((n, steps, 3)),
+                      "mass": np.ones, "leg_length": np.ones, "torque_limit": np.ones})
 
 
 def thresholds(law, x_star: float, spec: RollRobustnessSpec, params: RollParams = P, names=METRICS, extra=()):
@@ -449,16 +445,6 @@ def findings(results: list, spec: RollRobustnessSpec) -> list:
     return out
 
 
-def evaluate(library, controllers, spec: RollRobustnessSpec, progress=None) -> list:
-    """The scaffold's hook: :func:`evaluate_library` (the DP tables only)."""
-    return evaluate_library(library, spec, progress=progress)
-
-
-def report_stem(walker) -> str:
-    """The report's file stem and figure prefix: ``robustness_<policy folder>``."""
-    return f"robustness_{walker.policy_dir}"
-
-
 def format_report(results: list, spec: RollRobustnessSpec, seconds: float, command: str,
                   stem: str = "robustness_roll") -> str:
     """The markdown report: intro, findings, protocol, one table per metric, the simulator cross-check."""
@@ -491,7 +477,6 @@ def format_report(results: list, spec: RollRobustnessSpec, seconds: float, comma
         rep.add(f"## {title}", "", *((note, "") if note else ()))
         rep.policy_table(results, ["w* (rad/s)", *cols], lambda i, r: [f"{r.x_star:.3f}", *cells(r)],
                          "---:|" + "---|" * len(cols))
-        rep.add("")
 
     def pitch_basin(r):
         runs = intervals(r.basin_pitch_rates, r.basin_pitch_mask)

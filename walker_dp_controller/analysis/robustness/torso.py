@@ -78,7 +78,9 @@ walker's touchdown guard theta = phi/2 assumes flat ground.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
+from functools import partial
+from typing import NamedTuple
 
 import numpy as np
 
@@ -86,11 +88,11 @@ from walker_sim import perturbations as pert
 from walker_sim.models import torso
 from walker_sim.models.torso import TorsoParams
 from .core import Figures, Report, SpecBase, closed_loop, dash as _r, ge as _ge, inward as _inward, \
-    run_on_simulator, scan_thresholds
+    run_on_simulator, run_parts, scan_thresholds
 
 P = TorsoParams()
-THRESHOLDS = ("push_forward", "push_backward", "noise", "torque")
 CONTROLLERS = ("dp",)
+REPORT_STEM = "robustness_{policy_dir}"    # torso, torso_vertical
 
 
 @dataclass(frozen=True)
@@ -147,19 +149,13 @@ class TorsoRobustness:
     leg_length: tuple = (1.0, 1.0)
     sim_checks: list = field(default_factory=list)  # (label, step map ok, simulator ok)
 
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["basin_mask"] = self.basin_mask.astype(int).tolist()
-        return d
-
 
 Spec = TorsoRobustnessSpec
 
 
 # --- vectorised closed loop -----------------------------------------------------
 
-@dataclass
-class Rollout:
+class Rollout(NamedTuple):
     """Outcome of N closed loops (arrays of length N)."""
 
     final: np.ndarray    # (N, 3) omega, psi, nu at the last TOP (nan where fell)
@@ -167,9 +163,7 @@ class Rollout:
     reason: np.ndarray   # int8 torso.REASONS code of the fall (0 = none)
     fell_at: np.ndarray  # step index of the fall (-1 = none)
     rates: np.ndarray    # (N, steps + 1) TOP pitch rates (nan after a fall)
-
-    def take(self, sl) -> "Rollout":
-        return Rollout(*(a[sl] for a in (self.final, self.alive, self.reason, self.fell_at, self.rates)))
+    owner: np.ndarray    # (N,) index of the policy run
 
 
 def actions(policies, owner, omega, psi, torque_limit=None, params: TorsoParams = P):
@@ -194,16 +188,10 @@ def _loose(params: TorsoParams) -> TorsoParams:
 def pushed_step(omega, psi, nu, phi, tau, psid, impulse, push_phase: float = 0.5, params: TorsoParams = P):
     """One step from the TOP states (omega, psi, nu) under the committed actions, pushed by ``impulse`` N s.
 
-    The push acts at phase ``push_phase`` of the step (the stance angle
-    ``push_phase * phi / 2``).  ``push_phase > 0``: each pushed row is one
-    step of the 1 ms :class:`~walker_sim.simulator.TorsoSimulator`
-    (``schedule_push(J, at_phase=push_phase)``, ``run_to_top``), which
-    decides the outcome (a fall event is its reason, no TOP within
-    ``max_step_time`` is ``no_top``).  ``push_phase == 0``: the push at the
-    TOP instant, vectorised (``push_velocity_change`` at theta = 0, then the
-    step map); a pushed rate out of [0, max_pitch_rate] is a fall at once.
-    Rows with no push are the step map.  Returns (next TOP states (n, 3), nan
-    where fell; torso.REASONS codes (n,) int8).
+    ``push_phase > 0``: each pushed row is one step of the 1 ms simulator,
+    ``push_phase == 0``: the vectorised TOP-instant push (the module docstring
+    says how each decides a fall); rows with no push are the step map.
+    Returns (next TOP states (n, 3), nan where fell; torso.REASONS codes (n,) int8).
     """
     om, ps, nu, phi, tau, psid, J = (np.array(np.broadcast_to(np.asarray(a, float), np.shape(omega)), float).ravel()
                                      for a in (omega, psi, nu, phi, tau, psid, impulse))
@@ -285,7 +273,8 @@ def rollout(policies, owner, x0, n_steps: int, params: TorsoParams = P, push=Non
         return np.stack([r.next_pitch_rate, r.next_torso_angle, r.next_torso_rate], axis=1), r.reason
 
     loop = closed_loop(np.reshape(x0, (n, 3)), n_steps, step)
-    return Rollout(np.array(loop.states[:, -1]), loop.alive, loop.reason, loop.fell_at, np.array(loop.states[..., 0]))
+    return Rollout(np.array(loop.states[:, -1]), loop.alive, loop.reason, loop.fell_at, np.array(loop.states[..., 0]),
+                   owner)
 
 
 def loop_equilibria(policies, params: TorsoParams = P, n_newton: int = 10):
@@ -332,25 +321,19 @@ def basin_grid(policy, spec: TorsoRobustnessSpec, params: TorsoParams = P) -> np
     return np.stack([w.ravel(), s.ravel(), np.zeros(w.size)], axis=1)
 
 
-def _part(owner, x0, spec, params, push=None, noise=None, tlim=None) -> dict:
-    m = owner.size
-    return {"owner": owner, "x0": x0, "push": np.zeros(m) if push is None else push,
-            "noise": np.zeros((m, spec.steps)) if noise is None else noise,
-            "tlim": np.full(m, params.max_ankle_torque) if tlim is None else tlim}
-
-
 def _experiment(kind, values, xs, spec, params) -> dict:
     """Trajectories testing ``values`` (n_policies, m) of one threshold metric (noise: every seed)."""
     n, m = values.shape
     S = spec.seeds if kind == "noise" else 1
     owner = np.repeat(np.arange(n), m * S)
     v = np.repeat(values.ravel(), S)
+    part = {"owner": owner, "x0": xs[owner]}
     if kind == "noise":
         base = np.array([pert.TopNoise(1.0, s).samples(spec.steps) for s in range(spec.seeds)])
-        return _part(owner, xs[owner], spec, params, noise=v[:, None] * np.tile(base, (n * m, 1)))
+        return {**part, "noise": v[:, None] * np.tile(base, (n * m, 1))}
     if kind == "torque":
-        return _part(owner, xs[owner], spec, params, tlim=v * params.max_ankle_torque)
-    return _part(owner, xs[owner], spec, params, push=v if kind == "push_forward" else -v)
+        return {**part, "torque_limit": v * params.max_ankle_torque}
+    return {**part, "push": v if kind == "push_forward" else -v}
 
 
 def _ok(kind, r, owner, xs, spec, shape):
@@ -360,15 +343,11 @@ def _ok(kind, r, owner, xs, spec, shape):
 
 
 def _run_batch(policies, parts: dict, spec, params) -> dict:
-    """One rollout of all the parts' trajectories; returns {name: (Rollout, owner)}."""
-    cat = {k: np.concatenate([p[k] for p in parts.values()]) for k in ("owner", "x0", "push", "noise", "tlim")}
-    r = rollout(policies, cat["owner"], cat["x0"], spec.steps, params, cat["push"], cat["noise"], cat["tlim"],
-                spec.push_phase)
-    out, a = {}, 0
-    for name, p in parts.items():
-        out[name] = (r.take(slice(a, a + p["owner"].size)), p["owner"])
-        a += p["owner"].size
-    return out
+    """One rollout of all the parts' trajectories; returns {name: Rollout}."""
+    run = partial(rollout, policies, n_steps=spec.steps, params=params, push_phase=spec.push_phase)
+    return dict(zip(parts, run_parts(list(parts.values()), run, {
+        "owner": None, "x0": None, "push": np.zeros, "noise": lambda m: np.zeros((m, spec.steps)),
+        "torque_limit": lambda m: np.full(m, params.max_ankle_torque)})))
 
 
 def _fails_by(r: Rollout, xs, spec) -> list:
@@ -393,14 +372,15 @@ def _basin_and_thresholds(pols, xs, grids, spec, params):
     basin = []
 
     def run(values):
-        parts = {} if basin else {"basin": _part(np.repeat(np.arange(n), G), np.concatenate(grids), spec, params)}
+        parts = {} if basin else {"basin": {"owner": np.repeat(np.arange(n), G), "x0": np.concatenate(grids)}}
         parts.update({k: _experiment(k, v, xs, spec, params) for k, v in values.items()})
         res = _run_batch(pols, parts, spec, params)
         if not basin:
-            r, owner = res.pop("basin")
-            basin.append(converged(r, xs[owner], spec).reshape(n, G))
+            r = res.pop("basin")
+            basin.append(converged(r, xs[r.owner], spec).reshape(n, G))
         out = {}
-        for k, (r, owner) in res.items():
+        for k, r in res.items():
+            owner = r.owner
             m = values[k].shape[1]
             pay = None
             if k.startswith("push"):     # how each run fails, and the TOP rate the controller first answers
@@ -483,16 +463,10 @@ def evaluate_library(library, spec: TorsoRobustnessSpec = TorsoRobustnessSpec(),
 def simulate_push(policy, x0, impulse: float, n_steps: int, params: TorsoParams = P, push_phase: float = 0.5):
     """Closed loop on the 1 ms TorsoSimulator from ``x0`` = (omega, psi, nu), pushed in the first step.
 
-    ``sim.schedule_push(impulse, at_phase=push_phase)``: at that phase of the
-    first step, after the action answering the first TOP; every step is the
-    simulator's.  ``push_phase == 0`` (at the TOP instant): as in
-    :func:`pushed_step`, a push taking the TOP rate out of [0,
-    max_pitch_rate] is a fall (``too_fast``: foot lift-off; ``fell_back``),
-    which the simulator does not check at the push (it checks the TOP rate
-    at the next TOP only, and a reversal at the end of its 1 ms tick); the
-    rate change is the simulator's own (``pushes_applied[0][2]``).  A step
-    without a TOP within ``max_step_time`` is ``no_top``.
-    Returns (TOP states (k, 2), fall reason or '').
+    Every step is the simulator's (``schedule_push(impulse, at_phase=push_phase)``);
+    at ``push_phase == 0`` the TOP-range rule of :func:`pushed_step` applies
+    too, on the simulator's own rate change.  A step without a TOP within
+    ``max_step_time`` is ``no_top``.  Returns (TOP states (k, 2), fall reason or '').
     """
     from walker_sim.simulator import TorsoSimulator
     sim = TorsoSimulator(_loose(params), float(x0[0]), float(x0[1]), float(x0[2]))
@@ -667,27 +641,15 @@ def _kick_text(results: list, spec: TorsoRobustnessSpec, params: TorsoParams = P
     return text + ": it is not exceeded at any speed."
 
 
-def evaluate(library, controllers, spec: TorsoRobustnessSpec, progress=None) -> list:
-    """The scaffold's hook: :func:`evaluate_library` (the DP tables only)."""
-    return evaluate_library(library, spec, progress=progress)
-
-
-def report_stem(walker) -> str:
-    """The report's file stem and figure prefix: ``robustness_<policy folder>`` (torso, torso_vertical)."""
-    return f"robustness_{walker.policy_dir}"
-
-
 def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, command: str,
                   figure_prefix: str = "robustness_torso") -> str:
     """Markdown report of :func:`evaluate_library`'s results."""
     rep = Report()
     add = rep.add
     at_top = spec.push_phase == 0.0
-    add("# Robustness of the walker with a torso (paper Section V)")
-    add("")
+    add("# Robustness of the walker with a torso (paper Section V)", "")
     add(f"{rep.generated(command, seconds)}. Deterministic: the noise is seeded and everything else is "
-        "the same floating-point operations, so a re-run on this build gives the same numbers.")
-    add("")
+        "the same floating-point operations, so a re-run on this build gives the same numbers.", "")
     if at_top:
         push = ("largest push on the hip at the TOP instant (after the action answering it; the step map, a pushed "
                 "TOP rate out of [0, 3] rad/s a fall at once)")
@@ -703,23 +665,17 @@ def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, comm
         f"{spec.tol_torso} rad of x* after N steps. Metrics: basin of attraction, {push}, TOP noise, model mismatch "
         "(definitions: module docstring of `walker_dp_controller.analysis.robustness.torso`). Thresholds: a scan "
         f"then a finer scan of the first failing interval ({spec.scan} then {spec.refine} points). Terrain is not "
-        "covered for the torso walker: its touchdown guard theta = phi/2 assumes flat ground.")
-    add("")
-    add(f"Protocol: `{spec.to_dict()}`")
-    add("")
-    add("## Basin of attraction")
-    add("")
+        "covered for the torso walker: its touchdown guard theta = phi/2 assumes flat ground.", "")
+    add(f"Protocol: `{spec.to_dict()}`", "")
+    add("## Basin of attraction", "")
     add(f"Grid: {spec.basin_rates} pitch rates over [0, 3] rad/s x {spec.basin_torso} torso angles over the "
-        f"table's axis, torso at rest. ![basin](figures/{figure_prefix}_basin.png)")
-    add("")
+        f"table's axis, torso at rest. ![basin](figures/{figure_prefix}_basin.png)", "")
     rep.policy_table(results, ["x* rate (rad/s)", "x* torso (rad)", "x* torso rate (rad/s)", "DP x* rate (rad/s)",
                                "basin fraction", "converging / grid"],
                      lambda i, r: [f"{r.x_star[0]:.4f}", f"{r.x_star[1]:.4f}", f"{r.x_star[2]:.4f}",
                                    f"{r.x_star_dp[0]:.4f}", f"{r.basin_fraction:.2f}",
                                    f"{r.basin_count} / {r.basin_mask.size}"], "---:|" * 6)
-    add("")
-    add("## Largest push recovered")
-    add("")
+    add("## Largest push recovered", "")
     where = "at the TOP instant" if at_top else f"at phase {spec.push_phase:g} of the first step"
     add(f"Push {where}. *Fails by*: what the first failing push does (fall reason and step, step 0 being the "
         "pushed step itself, or `not_recovered`). *Next TOP*: the first TOP pitch rate after the limit push / "
@@ -730,8 +686,7 @@ def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, comm
         ("*Lift-off / reversing push*: the push that takes the TOP rate at x* to 3 rad/s / to 0; a larger one is a "
          "fall at once (`too_fast` / `fell_back` at step 0: the TOP state leaves its range; the 1 ms simulator "
          "alone would not notice, see the module docstring). " if at_top else "") +
-        f"`>=`: the end of the scan ({spec.push_max} N s). ![push](figures/{figure_prefix}_push.png)")
-    add("")
+        f"`>=`: the end of the scan ({spec.push_max} N s). ![push](figures/{figure_prefix}_push.png)", "")
 
     def push_cells(i, r):
         if at_top:
@@ -746,9 +701,7 @@ def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, comm
                                "next TOP (rad/s)",
                                "lift-off / reversing push (N s)" if at_top else "rate after fwd push (rad/s)"],
                      push_cells, "---:|---|---:|---:|---|---:|---:|")
-    add("")
-    add("## TOP noise and model mismatch tolerated")
-    add("")
+    add("## TOP noise and model mismatch tolerated", "")
     add(f"Noise: largest sigma (rad/s) walked on {spec.seeds} seeds (`>=`: end of the scan, {spec.noise_max}). "
         f"Mismatch: scale ranges walked without a fall holding the speed within {spec.speed_band:.0%}, on a "
         f"geometric grid of {spec.mismatch_points} point(s) from 1 to each end of mass {spec.mass_range} and leg "
@@ -757,11 +710,8 @@ def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, comm
     rep.policy_table(results, ["noise sigma (rad/s)", "mass x", "leg length x", "torque limit x"],
                      lambda i, r: [_ge(r.noise, spec.noise_max), _inward(*r.mass), _inward(*r.leg_length),
                                    f"{r.torque_limit:.3f}"], "---:|" * 4)
-    add("")
-    add("## Findings")
-    add("")
-    add(*(f"* {s}" for s in findings(results, spec)))
-    add("")
+    add("## Findings", "")
+    add(*(f"* {s}" for s in findings(results, spec)), "")
     checks = [(f"v={r.v:g}", c) for r in results for c in r.sim_checks]
     rep.cross_check(checks, lambda agree, n: (
         f"Each push threshold and the first failing push of its fine scan re-run with every step on "
