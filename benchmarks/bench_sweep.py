@@ -36,7 +36,7 @@ SPEC = {
 
 def _warm(x):
     import walker_dp_controller.sweep  # noqa: F401  (imports numpy, scipy and the model)
-    from walker_dp_controller import closed_loop, design, equilibrium  # noqa: F401
+    from walker_dp_controller import closed_loop, design, problems  # noqa: F401
     return x
 
 

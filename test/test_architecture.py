@@ -145,3 +145,35 @@ def test_every_registered_walker_has_its_model_and_problem_modules():
         assert w.model in MODULES and w.problem in MODULES, w.name
         assert w.body in walkers.bodies()
     assert walkers.names() == ("planar", "torso", "torso-vertical", "roll")
+
+
+def _top_level_names(path) -> set:
+    names = set()
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef, ast.AsyncFunctionDef)):
+            names.add(node.name)
+        elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for t in targets:
+                names.update(n.id for n in ast.walk(t) if isinstance(n, ast.Name))
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            names.update((a.asname or a.name).split(".")[0] for a in node.names)
+    return names
+
+
+@pytest.mark.parametrize("folder", ["benchmarks", "test"])
+def test_benchmarks_and_tests_import_only_what_exists(folder):
+    """Every ``from walker_* import name`` (also inside functions) names a module or a top-level name."""
+    missing = []
+    for path in sorted((ROOT / folder).glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not (isinstance(node, ast.ImportFrom) and node.module and not node.level
+                    and node.module.split(".")[0] in PACKAGES):
+                continue
+            if node.module not in MODULES:
+                missing.append(f"{path.name}: {node.module}")
+                continue
+            names = _top_level_names(MODULES[node.module])
+            missing += [f"{path.name}: {node.module}.{a.name}" for a in node.names
+                        if a.name != "*" and a.name not in names and f"{node.module}.{a.name}" not in MODULES]
+    assert missing == []
