@@ -426,7 +426,10 @@ def test_real_time_publishes_hip_state_and_clock(ros, tmp_path):
     with sim_proc(env, tmp_path) as sim, controller_proc(env, tmp_path) as ctl:
         procs = [sim, ctl]
         probe.wait_for(lambda: len(w.tops) >= 3, 30, "three TOPs in real time", procs)
-        probe.wait_for(lambda: len(hips) >= 500 and len(clocks) >= 500, 30, "500 messages", procs)
+        # the probe takes the 1 kHz stream in order: under load it lags behind the TOPs, so wait
+        # until the hip states it has taken show the walk (the hip ahead of the first foot)
+        probe.wait_for(lambda: len(hips) >= 500 and len(clocks) >= 500 and joint(hips[-1], "hip_x") > 0.0,
+                       30, "500 messages, the last with the hip ahead of the first foot", procs)
     h = hips[-400:]
     stamps = [stamp_ns(m) for m in h]
     assert all(b - a == 1_000_000 for a, b in zip(stamps, stamps[1:]))
