@@ -10,8 +10,8 @@ benchmark script runs as ``python <tree>/benchmarks/bench_<name>.py`` with
 benchmark starts) import from that tree.  The runs alternate base, new, base,
 new, ... so that a load on the machine hits both alike.  For every output line
 that has the same text in both trees apart from its numbers, the table gives
-the number(s) of the new tree, of the base, and the ratio new / base of the
-first one.  Benchmarks whose script is missing in a tree are skipped there.
+the numbers of the new tree, of the base, and the ratio new / base of each
+number that differs.  Benchmarks whose script is missing in a tree are skipped there.
 """
 from __future__ import annotations
 
@@ -93,10 +93,11 @@ def main(argv=None) -> int:
                 sb, sn = shapes(outs["base"][-1]), shapes(outs["new"][-1])
                 common = [s for s in sn if s in sb]
                 if common:
-                    print("--- side by side (new | base | new/base of the first number) ---")
+                    print("--- side by side (new | base | new/base of each number that differs) ---")
                     for s in common:
-                        print(f"{s[:70]:70s} | {' '.join(sn[s][:3]):>20s} | {' '.join(sb[s][:3]):>20s} | "
-                              f"{ratio(sn[s][0], sb[s][0])}")
+                        ratios = [ratio(a, b) for a, b in zip(sn[s], sb[s]) if a != b]
+                        print(f"{s[:70]:70s} | {' '.join(sn[s][:4]):>24s} | {' '.join(sb[s][:4]):>24s} | "
+                              f"{' '.join(r for r in ratios if r)}")
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)],
                            capture_output=True)
