@@ -6,7 +6,7 @@ import pytest
 
 from walker_sim.models import planar, roll
 from walker_sim.models.roll import RollParams
-from walker_sim.simulator import RollSimulator
+from walker_sim.simulator import RollSimulator, simulator_for
 
 P = RollParams()
 
@@ -121,6 +121,45 @@ def test_failure_reasons():
     # a big outward roll rate at a slow pitch rate: falls sideways
     r = roll.step_map(0.2, 0.25, 0.5, 0.3, -0.5, 0.2)
     assert roll.REASONS[int(r.reason)] == "fell_sideways"
+
+
+def test_landing_past_vertical_is_a_failure_in_both():
+    """A large step roll that lands the swing foot only after the hip has passed over it.
+
+    Right after the impact the new stance leg is already past vertical (theta+ = +0.14 rad), so
+    no TOP happens on that leg: the step map and the 1 ms simulator both call it a failure with
+    its own reason, instead of a TOP at the touchdown instant.
+    """
+    x, a = (1.897, 0.048, -0.080), (0.193, 0.376, 0.439)
+    r = roll.step_map(*x, *a)
+    assert roll.REASONS[int(r.reason)] == "landed_past_top"
+    assert np.isnan(r.next_pitch_rate) and np.isnan(r.step_time)
+    sim = simulator_for("roll")
+    sim.reset(*x)
+    sim.set_action(a[0], a[2], a[1])
+    kinds = []
+    while not sim.fallen and sim.time < 1.0:
+        kinds += [e.kind for e in sim.advance()]
+        assert "top" not in kinds
+    assert kinds == ["touchdown", "fall"] and sim.fall_reason == "landed_past_top"
+    assert sim.theta > 0.1            # the hip stays where the impact put it, past the new foot
+    # the same step with a small step roll lands behind the hip as usual, in both
+    ok = roll.step_map(*x, a[0], 0.05, a[2])
+    assert int(ok.reason) == roll.OK
+    # a seeded sample of large step rolls: step map and simulator agree on which land past vertical
+    rng = np.random.default_rng(3)
+    agree = n_past = 0
+    for _ in range(12):
+        xs = (rng.uniform(1.2, 2.2), rng.uniform(-0.1, 0.1), rng.uniform(-0.2, 0.2))
+        acts = (rng.uniform(0.15, 0.3), rng.choice([-1, 1]) * rng.uniform(0.3, 0.45), rng.uniform(-0.5, 0.5))
+        code = roll.REASONS[int(roll.step_map(*xs, *acts).reason)]
+        sim.reset(*xs)
+        sim.set_action(acts[0], acts[2], acts[1])
+        ev = sim.run_to_top(5.0)
+        got = sim.fall_reason if sim.fallen else "ok"
+        agree += got == code
+        n_past += code == "landed_past_top"
+    assert agree == 12 and n_past >= 1
 
 
 def test_simulator_matches_step_map():

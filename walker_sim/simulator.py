@@ -495,7 +495,7 @@ class Simulator:
         previous action stays in force until :meth:`set_action` is called.
         Falls: ``fell_back``, ``no_top``, ``too_fast`` and the walker's own
         (``tripped``/``missed_foothold`` on terrain, ``lost_balance`` standing,
-        ``torso_fell``, ``fell_sideways``, ``no_touchdown``).
+        ``torso_fell``, ``fell_sideways``, ``no_touchdown``, ``landed_past_top``).
         """
         events: list = []
         if self.fallen:
@@ -539,6 +539,9 @@ class Simulator:
                     self.phase = 2
                     self.stance_side = "left" if self.stance_side == "right" else "right"
                     events.append(Event("touchdown", self.time, self.step, self.omega))
+                    reason = H.fell_after_impact(self.y)
+                    if reason:
+                        return self._fail(self.y, 0.0, reason, events)
                     if self.mode == "stopping":
                         self.mode = "stand"
                         self.low_level, self._pending_law = self._pending_law, None

@@ -121,6 +121,10 @@ class SimulatorHooks:
         """The walker's own fall reason at a touchdown or a TOP ('' = none)."""
         return ""
 
+    def fell_after_impact(self, y) -> str:
+        """The walker's own fall reason right after an impact, at the new stance state ('' = none)."""
+        return ""
+
     def push(self, y, impulse: float, lateral: float) -> tuple:
         """(y after a horizontal impulse on the hip (N s), delta omega, delta roll rate)."""
         raise NotImplementedError

@@ -89,7 +89,9 @@ FELL_SIDEWAYS = 5  # |roll| >= params.fall_roll at touchdown or at TOP, or >= RU
 #                    the simulator agree whatever the phase of the 1 ms grid)
 NO_TOUCHDOWN = 6   # the swing foot is below the ground at TOP (it would scuff), or does not
 #                    reach the ground before the stance pitch passes params.max_touchdown_pitch
-REASONS = planar.REASONS + ("fell_sideways", "no_touchdown")
+LANDED_PAST_TOP = 7  # the new stance leg is at or past vertical right after the impact (a large step
+#                    roll lands the swing foot only after the hip has passed over it): no TOP on that leg
+REASONS = planar.REASONS + ("fell_sideways", "no_touchdown", "landed_past_top")
 RUNAWAY_ROLL = 0.5 * math.pi - 0.05  # rad: the hip is nearly on the ground sideways
 
 # Wall time spent in each phase of the step map since the last reset_profile().
@@ -444,13 +446,14 @@ def _readoff(levels, rec, stop, tau, s_ax, r_ax, p: RollParams, budget: int = 12
 def _phase2(th, ph, om, rh, tau, t_left, p: RollParams, dtype, pool: int = 200_000):
     """Integrate from touchdown (theta < 0) to the next TOP (theta = 0), streaming a pool.
 
-    Returns (reason, t, omega, phi, rho) at TOP per input.
+    Returns (reason, t, omega, phi, rho) at TOP per input.  An input already at
+    or past vertical (theta >= 0) has no TOP on this leg: LANDED_PAST_TOP.
     """
     n = th.size
-    reason = np.full(n, NO_TOP, dtype=np.int8)
+    reason = np.where(th >= 0, LANDED_PAST_TOP, NO_TOP).astype(np.int8)
     t_top, om_t, ph_t, rh_t = (np.full(n, np.nan) for _ in range(4))
     h = dtype(p.dt)
-    queue = np.nonzero(om > 0)[0]
+    queue = np.nonzero((om > 0) & (th < 0))[0]
     q = 0
     rows = np.empty(0, dtype=np.int64)
     kstep = np.empty(0, dtype=np.int32)
@@ -707,6 +710,10 @@ class RollHooks(SimulatorHooks):
 
     def fell_at_event(self, y):
         return REASONS[FELL_SIDEWAYS] if abs(y[1]) >= self.p.fall_roll else ""
+
+    def fell_after_impact(self, y):
+        """``landed_past_top`` when the new stance leg is at or past vertical (no TOP on it)."""
+        return REASONS[LANDED_PAST_TOP] if y[0] >= 0.0 else ""
 
     def push(self, y, impulse, lateral):
         d_omega, d_rho = push_velocity_change(y[0], y[1], impulse, lateral, self.p)
