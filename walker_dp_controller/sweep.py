@@ -48,7 +48,8 @@ import threading
 import time
 import uuid
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from contextlib import ExitStack
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 from typing import Callable
@@ -56,6 +57,9 @@ from typing import Callable
 import numpy as np
 
 from walker_sim import walkers
+
+from .problems import module_of
+from .problems.base import PLANAR_KEYS
 
 RESULTS_NAME = "results.csv"
 TIMINGS_NAME = "timings.csv"
@@ -69,13 +73,18 @@ class SweepError(Exception):
 
 # --- settings and metrics ---------------------------------------------------
 
+def _is_number(x) -> bool:
+    """A number as YAML gives it (a bool is not one)."""
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
 @dataclass(frozen=True)
 class Setting:
     """One named, bounded knob of a model's sweep (a cost weight, parameter or grid step)."""
 
     name: str
-    group: str              # "weights", "params" or "grid"
-    field: str              # the dataclass field it sets
+    group: str              # the problem's dataclass it is a field of: "weights", "params" or "grid"
+    field: str              # its field in that dataclass
     unit: str
     lo: float
     hi: float
@@ -84,7 +93,7 @@ class Setting:
     description: str = ""
 
     def check(self, value):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if not _is_number(value):
             raise SweepError(f"setting {self.name!r} must be a number ({self.unit or 'no unit'}), got {value!r}")
         value = float(value)
         if not math.isfinite(value):
@@ -93,11 +102,9 @@ class Setting:
             if value != int(value):
                 raise SweepError(f"setting {self.name!r} must be an integer, got {value!r}")
             value = int(value)
-        bad_lo = value <= self.lo if self.lo_open else value < self.lo
-        if bad_lo or value > self.hi:
-            left = "(" if self.lo_open else "["
-            raise SweepError(f"setting {self.name!r} = {value!r} is out of range {left}{self.lo:g}, "
-                             f"{self.hi:g}] {self.unit}: {self.description}")
+        if (value <= self.lo if self.lo_open else value < self.lo) or value > self.hi:
+            raise SweepError(f"setting {self.name!r} = {value!r} is out of range {'(' if self.lo_open else '['}"
+                             f"{self.lo:g}, {self.hi:g}] {self.unit}: {self.description}")
         return value
 
 
@@ -124,24 +131,57 @@ class CellContext:
     cache: dict = field(default_factory=dict)  # shared between metrics of one cell (e.g. the closed-loop run)
 
 
-@dataclass
+@dataclass(frozen=True)
 class SweepModel:
-    """A model that can be swept: its settings and how a cell is built, solved and measured.
+    """A registered walker that can be swept: its settings, its metrics and a check of a cell's problem.
 
-    make(values) -> problem; group_of(values) -> hashable key of what the
-    transition table depends on; defaults() -> {setting: value};
-    design(problem, table, terms, v, options) -> (policy, fell_from_standing).
+    A cell's problem is the walker's default one (``problem(name)`` of its
+    problem module, :func:`walker_dp_controller.problems.module_of`) with the
+    cell's settings replaced in its ``weights``, ``params`` and ``grid``;
+    ``check(problem, where)`` raises SweepError for one the solver cannot
+    take, ``where`` naming the cell.
     """
 
-    name: str
+    walker: walkers.Walker
     settings: dict            # name -> Setting
     metrics: list             # Metric, in column order
-    make: Callable
-    group_of: Callable
-    defaults: Callable
-    design: Callable
+    check: Callable
     default_metrics: tuple = ()   # names computed when a spec does not list `metrics`
     unused: dict = field(default_factory=dict)  # setting names this model does not use -> why (the error says)
+
+    @property
+    def name(self) -> str:
+        return self.walker.name
+
+    def _groups(self, values: dict) -> dict:
+        out = {"weights": {}, "params": {}, "grid": {}}
+        for name, val in values.items():
+            s = self.settings[name]
+            out[s.group][s.field] = val
+        return out
+
+    def make(self, values: dict):
+        """The problem of a cell's setting values (the walker's defaults for the others)."""
+        base = module_of(self.name).problem(self.name)
+        return replace(base, **{g: replace(getattr(base, g), **kw) for g, kw in self._groups(values).items()})
+
+    def group_of(self, values: dict) -> tuple:
+        """The key of what a cell's transition table depends on: the walker, its params and grid."""
+        g = self._groups(values)
+        return self.name, tuple(sorted(g["params"].items())), tuple(sorted(g["grid"].items()))
+
+    def defaults(self) -> dict:
+        """{setting: value} of the walker's default problem (the paper's weights and model, the shipped grid)."""
+        base = self.make({})
+        return {s.name: getattr(getattr(base, s.group), s.field) for s in self.settings.values()}
+
+    def setting(self, name, where: str) -> Setting:
+        """The setting ``name``; SweepError, saying ``where`` it was asked for, if the model has none."""
+        if name in self.settings:
+            return self.settings[name]
+        if self.unused.get(name):
+            raise SweepError(f"{where} {name!r}: {self.unused[name]}")
+        raise SweepError(f"unknown {where} {name!r} for model {self.name}; settings: {', '.join(self.settings)}")
 
     def metric(self, name: str) -> Metric:
         for m in self.metrics:
@@ -152,12 +192,30 @@ class SweepModel:
 
     def columns(self, metric_names=None) -> list:
         ms = [self.metric(n) for n in (metric_names or self.default_metrics)]
-        cols = ["cell_id", "cell_index", "model", *self.settings, "v"]
-        for m in ms:
-            cols += list(m.velocity_columns)
-        for m in ms:
-            cols += list(m.cell_columns)
-        return cols
+        return ["cell_id", "cell_index", "model", *self.settings, "v",
+                *(c for m in ms for c in m.velocity_columns), *(c for m in ms for c in m.cell_columns)]
+
+
+def design_policy(problem, table, terms, v, options):
+    """(policy, fell_from_standing): one v of :func:`walker_dp_controller.design.design_library`, from
+    the cell's table and cost terms, except that a policy falling walking from standing is kept and
+    flagged (its equilibrium is nan)."""
+    from .design import solve_all
+    from .policy import PolicyTable
+    ((values, pi, iterations, _),) = solve_all(table, problem, terms, [v], options)
+    ((values, acts, info),) = problem.refine(table, [v], [(values, pi)], options)
+    pol = PolicyTable(
+        model=problem.model, v=float(v), state_names=problem.state_names,
+        state_axes=table.state_grid.axes, action_names=problem.action_names,
+        actions={n: acts[:, i] for i, n in enumerate(problem.action_names)}, value=values,
+        metadata=dict(problem.metadata(options), **problem.policy_metadata(table, pi),
+                      solver={"method": options.method, "iterations": iterations, **info}))
+    try:
+        pol.metadata["equilibrium"] = problem.equilibria([pol], table, [(values, pi)])[0]
+        return pol, False
+    except RuntimeError:
+        pol.metadata["equilibrium"] = {**dict.fromkeys(PLANAR_KEYS, float("nan")), "stable": False}
+        return pol, True
 
 
 # --- the planar model -------------------------------------------------------
@@ -184,57 +242,18 @@ PLANAR_UNUSED = {"torso": "the torso weight (eq. 5) does not enter the planar co
                           "sweep it with a torso model"}
 
 
-def _split(values: dict, settings: dict) -> dict:
-    out = {"weights": {}, "params": {}, "grid": {}}
-    for name, val in values.items():
-        s = settings[name]
-        out[s.group][s.field] = val
-    return out
-
-
-def _planar_make(walker, values: dict):
-    from .dp.costs import CostWeights
-    from .problems import module_of
-    problems = module_of(walker.name)
-    g = _split(values, PLANAR_SETTINGS)
-    return problems.PlanarProblem(params=walker.model_module().PlanarParams(**g["params"]),
-                                  grid=problems.PlanarGridSpec(**g["grid"]), weights=CostWeights(**g["weights"]))
-
-
-def _planar_group(walker, values: dict):
-    g = _split(values, PLANAR_SETTINGS)
-    return (walker.name, tuple(sorted(g["params"].items())), tuple(sorted(g["grid"].items())))
-
-
-def _planar_defaults(walker) -> dict:
-    from .dp.costs import CostWeights
-    from .problems import module_of
-    objs = {"weights": CostWeights(), "params": walker.model_module().PlanarParams(),
-            "grid": module_of(walker.name).PlanarGridSpec()}
-    return {s.name: getattr(objs[s.group], s.field) for s in PLANAR_SETTINGS.values()}
-
-
-def _design(problem, table, terms, v, options):
-    """One v of :func:`walker_dp_controller.design.design_library`, from the cell's table and cost terms,
-    except that a policy falling walking from standing is kept and flagged (its equilibrium is nan)."""
-    from .design import solve_all
-    from .policy import PolicyTable
-    ((values, pi, iterations, _),) = solve_all(table, problem, terms, [v], options)
-    ((values, acts, info),) = problem.refine(table, [v], [(values, pi)], options)
-    pol = PolicyTable(
-        model=problem.model, v=float(v), state_names=problem.state_names,
-        state_axes=table.state_grid.axes, action_names=problem.action_names,
-        actions={n: acts[:, i] for i, n in enumerate(problem.action_names)}, value=values,
-        metadata=dict(problem.metadata(options), **problem.policy_metadata(table, pi),
-                      solver={"method": options.method, "iterations": iterations, **info}))
-    try:
-        pol.metadata["equilibrium"] = problem.equilibria([pol], table, [(values, pi)])[0]
-        return pol, False
-    except RuntimeError:
-        nan = dict.fromkeys(("top_pitch_rate", "forward_speed", "step_angle", "ankle_torque", "step_time"),
-                            float("nan"))
-        pol.metadata["equilibrium"] = {**nan, "stable": False}
-        return pol, True
+def _planar_check(problem, where: str):
+    """The planar grid's action steps must divide their ranges and leave 2 or more values each."""
+    p, grid = problem.params, problem.grid
+    for name, span, what in (("step_angle_step", p.max_step_angle, "the step angles (0, 1) rad"),
+                             ("torque_step", 2 * p.max_ankle_torque, "the torques [-limit, limit] N m")):
+        step = getattr(grid, name)
+        if abs(span / step - round(span / step)) > 1e-6:
+            raise SweepError(f"{where}: {name} = {step:g} does not divide its range {span:g} ({what}); "
+                             f"pick a step that does")
+    if min(len(a) for a in grid.action_axes(p)) < 2:
+        raise SweepError(f"{where}: the grid steps leave fewer than 2 step angles or torques; "
+                         f"use a smaller step_angle_step / torque_step")
 
 
 def energy_per_metre(step_angle, ankle_torque, leg_length):
@@ -259,23 +278,18 @@ def energy_per_metre(step_angle, ankle_torque, leg_length):
 def _metric_equilibria(ctx: CellContext):
     """Steady state of each policy reached from standing, and the cell's speed range."""
     per_v = {}
-    speeds = []
     for v, pol in ctx.policies.items():
         e = pol.equilibrium
         if ctx.fell_from_standing[v]:
             per_v[v] = {**dict.fromkeys(PLANAR_METRICS[0].velocity_columns), "fell_from_standing": 1}
-            continue
-        speeds.append(e["forward_speed"])
-        per_v[v] = {"fell_from_standing": 0, "top_pitch_rate": e["top_pitch_rate"],
-                    "forward_speed": e["forward_speed"], "step_angle": e["step_angle"],
-                    "ankle_torque": e["ankle_torque"], "step_time": e["step_time"],
-                    "stable": int(e["stable"]),
-                    "energy_per_metre": energy_per_metre(e["step_angle"], e["ankle_torque"],
-                                                         ctx.params.leg_length)}
-    cell = {"speed_min": min(speeds) if speeds else None, "speed_max": max(speeds) if speeds else None,
-            "speed_range": (max(speeds) - min(speeds)) if speeds else None,
-            "policies_falling": sum(int(f) for f in ctx.fell_from_standing.values())}
-    return cell, per_v
+        else:
+            per_v[v] = {"fell_from_standing": 0, **{k: e[k] for k in PLANAR_KEYS}, "stable": int(e["stable"]),
+                        "energy_per_metre": energy_per_metre(e["step_angle"], e["ankle_torque"],
+                                                             ctx.params.leg_length)}
+    speeds = [d["forward_speed"] for d in per_v.values() if not d["fell_from_standing"]]
+    lo, hi = (min(speeds), max(speeds)) if speeds else (None, None)
+    return {"speed_min": lo, "speed_max": hi, "speed_range": hi - lo if speeds else None,
+            "policies_falling": sum(int(f) for f in ctx.fell_from_standing.values())}, per_v
 
 
 def _schedule_run(ctx: CellContext):
@@ -306,31 +320,25 @@ def _metric_settle(ctx: CellContext):
              for v, s in steps.items()}
     done = [r["steps_to_settle"] for r in rows]
     unsettled = done.count(None)
-    total = sum(n for n in done if n is not None)
     penalised = sum(r["steps_in_segment"] + 1 if n is None else n for r, n in zip(rows, done))
-    cell = {"settle_steps_total": None if unsettled else total, "settle_steps_penalised": penalised,
-            "unsettled_segments": unsettled,
-            "schedule_fell": int(run.fell)}
-    return cell, per_v
+    return {"settle_steps_total": None if unsettled else sum(done), "settle_steps_penalised": penalised,
+            "unsettled_segments": unsettled, "schedule_fell": int(run.fell)}, per_v
 
 
 def _metric_energy(ctx: CellContext):
     """Ankle work per metre over the whole closed-loop schedule (see energy_per_metre)."""
     run = _schedule_run(ctx)
-    n = len(run.top_time)
-    if run.fell or n < 2:
+    if run.fell or len(run.top_time) < 2:
         return {"schedule_energy_per_metre": None, "schedule_distance": None}, {}
     # action k acts from TOP k to TOP k+1: the completed steps are 0 .. n-2
     e = energy_per_metre(run.step_angle[:-1], run.ankle_torque[:-1], ctx.params.leg_length)
-    return {"schedule_energy_per_metre": e,
-            "schedule_distance": float(run.hip_x[-1] - run.hip_x[0])}, {}
+    return {"schedule_energy_per_metre": e, "schedule_distance": float(run.hip_x[-1] - run.hip_x[0])}, {}
 
 
 def _metric_falls(ctx: CellContext):
     """Falls: policies that fall walking from standing, plus a fall in the schedule run."""
-    run = _schedule_run(ctx)
-    n = sum(int(f) for f in ctx.fell_from_standing.values()) + int(run.fell)
-    return {"falls": n}, {}
+    falls = sum(int(f) for f in ctx.fell_from_standing.values()) + int(_schedule_run(ctx).fell)
+    return {"falls": falls}, {}
 
 
 def _metric_push(ctx: CellContext):
@@ -343,19 +351,14 @@ def _metric_push(ctx: CellContext):
     """
     from .analysis.robustness import planar as robustness
     rspec = robustness.RobustnessSpec()
-    per_v, fwd, back = {}, [], []
+    per_v = {}
     for v, pol in ctx.policies.items():
-        if ctx.fell_from_standing[v]:
-            per_v[v] = {"push_forward": None, "push_backward": None}
-            continue
         x_star = pol.equilibrium["top_pitch_rate"]
-        f, _ = robustness.max_push(pol, x_star, +1, rspec, ctx.params)
-        b, _ = robustness.max_push(pol, x_star, -1, rspec, ctx.params)
-        per_v[v] = {"push_forward": f, "push_backward": b}
-        fwd.append(f)
-        back.append(b)
-    return ({"push_forward_min": min(fwd) if fwd else None, "push_backward_min": min(back) if back else None},
-            per_v)
+        per_v[v] = {f"push_{way}": None if ctx.fell_from_standing[v] else
+                    robustness.max_push(pol, x_star, sign, rspec, ctx.params)[0]
+                    for way, sign in (("forward", +1), ("backward", -1))}
+    return {f"{k}_min": min((d[k] for d in per_v.values() if d[k] is not None), default=None)
+            for k in ("push_forward", "push_backward")}, per_v
 
 
 PLANAR_METRICS = [
@@ -371,16 +374,10 @@ PLANAR_METRICS = [
            _metric_push),
 ]
 
-
-def _planar_model(walker) -> SweepModel:
-    """The sweep of a walker on the planar body (its params and problem modules from the registry)."""
-    return SweepModel(walker.name, PLANAR_SETTINGS, PLANAR_METRICS, partial(_planar_make, walker),
-                      partial(_planar_group, walker), partial(_planar_defaults, walker), _design,
-                      default_metrics=("equilibria", "settle", "energy", "falls"), unused=PLANAR_UNUSED)
-
-
 #: body (walker_sim model) -> SweepModel factory of a walker on it; the bodies that can be swept
-SWEEP_BODIES = {"planar": _planar_model}
+SWEEP_BODIES = {"planar": partial(SweepModel, settings=PLANAR_SETTINGS, metrics=PLANAR_METRICS,
+                                  check=_planar_check, default_metrics=("equilibria", "settle", "energy", "falls"),
+                                  unused=PLANAR_UNUSED)}
 #: the sweepable walkers, in registry order
 SWEEP_MODELS = {w.name: SWEEP_BODIES[w.body](w) for w in walkers.WALKERS.values() if w.body in SWEEP_BODIES}
 
@@ -397,17 +394,15 @@ def get_model(name: str) -> SweepModel:
 SPEC_KEYS = ("model", "velocities", "schedule", "fixed", "axes", "solver", "metrics")
 
 
-def _num_list(value, what, positive=True):
+def _velocities(value, what) -> list:
     if not isinstance(value, (list, tuple)) or not value:
         raise SweepError(f"{what} must be a non-empty list of numbers, got {value!r}")
-    out = []
     for x in value:
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+        if not _is_number(x) or not math.isfinite(x):
             raise SweepError(f"{what} must hold finite numbers, got {x!r}")
-        if positive and x <= 0:
+        if x <= 0:
             raise SweepError(f"{what} must be positive (m/s), got {x!r}")
-        out.append(float(x))
-    return out
+    return [float(x) for x in value]
 
 
 def _check_keys(raw: dict, allowed, what: str):
@@ -416,13 +411,14 @@ def _check_keys(raw: dict, allowed, what: str):
         raise SweepError(f"unknown {what} key(s) {', '.join(map(str, extra))}; allowed: {', '.join(allowed)}")
 
 
-def _check_setting_name(model: SweepModel, name, where):
-    if name in model.settings:
-        return
-    why = model.unused.get(name)
-    if why:
-        raise SweepError(f"{where} {name!r}: {why}")
-    raise SweepError(f"unknown {where} {name!r} for model {model.name}; settings: {', '.join(model.settings)}")
+def _section(raw: dict, key: str, message: str, allowed=None) -> dict:
+    """``raw[key]`` ({} if absent or empty): a mapping (else SweepError ``message``) with keys in ``allowed``."""
+    got = raw.get(key) or {}
+    if not isinstance(got, dict):
+        raise SweepError(message)
+    if allowed:
+        _check_keys(got, allowed, key)
+    return got
 
 
 def normalise_spec(raw) -> dict:
@@ -434,49 +430,38 @@ def normalise_spec(raw) -> dict:
     model = get_model(raw.get("model", next(iter(SWEEP_MODELS))))
     if "velocities" not in raw:
         raise SweepError("the spec needs `velocities:`, the desired velocities v (m/s) solved in every cell")
-    vs = _num_list(raw["velocities"], "velocities")
+    vs = _velocities(raw["velocities"], "velocities")
     if len(set(vs)) != len(vs):
         raise SweepError(f"velocities must be distinct, got {vs}")
     vs = sorted(vs)
-    sched = raw.get("schedule") or {}
-    if not isinstance(sched, dict):
-        raise SweepError("schedule must be a mapping with `velocities` (list, m/s) and `hold` (s)")
-    _check_keys(sched, ("velocities", "hold"), "schedule")
-    sv = _num_list(sched.get("velocities", list(FIG6_SCHEDULE)), "schedule.velocities")
+    sched = _section(raw, "schedule", "schedule must be a mapping with `velocities` (list, m/s) and `hold` (s)",
+                     ("velocities", "hold"))
+    sv = _velocities(sched.get("velocities", list(FIG6_SCHEDULE)), "schedule.velocities")
     missing = [v for v in sv if v not in vs]
     if missing:
         raise SweepError(f"schedule velocities {missing} are not among the cell velocities {vs}: the schedule "
                          f"names policies by design v, so add them to `velocities` or change the schedule")
     hold = sched.get("hold", FIG6_HOLD)
-    if isinstance(hold, bool) or not isinstance(hold, (int, float)) or not (0.5 <= hold <= 60):
+    if not _is_number(hold) or not 0.5 <= hold <= 60:
         raise SweepError(f"schedule.hold must be a number of seconds in [0.5, 60], got {hold!r}")
-    fixed_raw = raw.get("fixed") or {}
-    axes_raw = raw.get("axes") or {}
-    if not isinstance(fixed_raw, dict) or not isinstance(axes_raw, dict):
-        raise SweepError("`fixed` maps a setting to one number and `axes` maps a setting to a list of numbers")
-    fixed = {}
-    for name, val in fixed_raw.items():
-        _check_setting_name(model, name, "fixed setting")
-        fixed[name] = model.settings[name].check(val)
+    both = "`fixed` maps a setting to one number and `axes` maps a setting to a list of numbers"
+    fixed_raw, axes_raw = _section(raw, "fixed", both), _section(raw, "axes", both)
+    fixed = {name: model.setting(name, "fixed setting").check(val) for name, val in fixed_raw.items()}
     axes = {}
     for name, vals in axes_raw.items():
-        _check_setting_name(model, name, "axis")
+        setting = model.setting(name, "axis")
         if name in fixed:
             raise SweepError(f"setting {name!r} is both fixed and an axis; keep one")
         if not isinstance(vals, (list, tuple)) or not vals:
             raise SweepError(f"axis {name!r} must be a non-empty list of numbers, got {vals!r}")
-        checked = [model.settings[name].check(v) for v in vals]
-        if len(set(checked)) != len(checked):
-            raise SweepError(f"axis {name!r} repeats a value: {checked}")
-        axes[name] = checked
-    solver_raw = raw.get("solver") or {}
-    if not isinstance(solver_raw, dict):
-        raise SweepError("solver must be a mapping with `discount` and `method`")
-    _check_keys(solver_raw, ("discount", "method"), "solver")
-    discount = solver_raw.get("discount", 0.99)
-    if isinstance(discount, bool) or not isinstance(discount, (int, float)) or not (0 < discount < 1):
+        axes[name] = [setting.check(v) for v in vals]
+        if len(set(axes[name])) != len(axes[name]):
+            raise SweepError(f"axis {name!r} repeats a value: {axes[name]}")
+    solver = _section(raw, "solver", "solver must be a mapping with `discount` and `method`", ("discount", "method"))
+    discount = solver.get("discount", 0.99)
+    if not _is_number(discount) or not 0 < discount < 1:
         raise SweepError(f"solver.discount must be in (0, 1), got {discount!r}")
-    method = solver_raw.get("method", "policy_iteration")
+    method = solver.get("method", "policy_iteration")
     if method not in ("policy_iteration", "value_iteration"):
         raise SweepError(f"solver.method must be policy_iteration or value_iteration, got {method!r}")
     metrics = raw.get("metrics", list(model.default_metrics))
@@ -486,32 +471,16 @@ def normalise_spec(raw) -> dict:
         raise SweepError(f"metrics repeats a name: {metrics}")
     for m in metrics:
         model.metric(m)
-    spec = {"format_version": FORMAT_VERSION, "model": model.name, "velocities": vs,
-            "metrics": list(metrics),
+    spec = {"format_version": FORMAT_VERSION, "model": model.name, "velocities": vs, "metrics": list(metrics),
             "schedule": {"velocities": sv, "hold": float(hold)},
             "fixed": fixed, "axes": axes, "solver": {"discount": float(discount), "method": method}}
-    cells = expand_cells(spec)
-    for c in cells:  # every cell must make a valid problem (e.g. grid steps that fit the bounds)
-        _check_cell(model, c)
+    for c in expand_cells(spec):  # every cell must make a valid problem (e.g. grid steps that fit the bounds)
+        try:
+            problem = model.make(c["values"])
+        except (TypeError, ValueError) as e:
+            raise SweepError(f"cell {c['values']} is not a valid problem: {e}") from None
+        model.check(problem, f"cell {c['values']}")
     return spec
-
-
-def _check_cell(model, cell):
-    try:
-        problem = model.make(cell["values"])
-        phi, tau = problem.grid.action_axes(problem.params)
-    except (TypeError, ValueError) as e:
-        raise SweepError(f"cell {cell['values']} is not a valid problem: {e}") from None
-    for name, span, step in (("step_angle_step", problem.params.max_step_angle, problem.grid.step_angle_step),
-                             ("torque_step", 2 * problem.params.max_ankle_torque, problem.grid.torque_step)):
-        n = span / step
-        if abs(n - round(n)) > 1e-6:
-            raise SweepError(f"cell {cell['values']}: {name} = {step:g} does not divide its range {span:g} "
-                             f"(the {'step angles (0, 1) rad' if name == 'step_angle_step' else 'torques [-limit, limit] N m'}); "
-                             f"pick a step that does")
-    if len(phi) < 2 or len(tau) < 2:
-        raise SweepError(f"cell {cell['values']}: the grid steps leave fewer than 2 step angles or torques; "
-                         f"use a smaller step_angle_step / torque_step")
 
 
 def load_spec(path) -> dict:
@@ -583,7 +552,7 @@ def evaluate_cell(cell: dict) -> dict:
     opts = SolverOptions(discount=cell["solver"]["discount"], method=cell["solver"]["method"])
     policies, fell = {}, {}
     for v in cell["velocities"]:
-        policies[v], fell[v] = model.design(problem, table, terms, v, opts)
+        policies[v], fell[v] = design_policy(problem, table, terms, v, opts)
     ctx = CellContext(cell=cell, params=problem.params, policies=policies, fell_from_standing=fell,
                       schedule=tuple(cell["schedule"]["velocities"]), hold=cell["schedule"]["hold"])
     cell_cols, per_v = {}, {v: {} for v in cell["velocities"]}
@@ -648,8 +617,7 @@ def _load_done(out: Path, columns, cells) -> set:
         raise SweepError(f"{path} holds {len(foreign)} cell(s) that this spec does not define (written by "
                          f"another build?); use a new --out directory")
     keep = {cid for cid, rs in groups.items()
-            if cid in by_id and len(rs) == len(by_id[cid]["velocities"])
-            and sorted(float(x[columns.index("v")]) for x in rs) == by_id[cid]["velocities"]}
+            if sorted(float(x[columns.index("v")]) for x in rs) == by_id[cid]["velocities"]}
     _rewrite(path, columns, [r for r in rows if r[0] in keep])
     return keep
 
@@ -765,48 +733,36 @@ def run_sweep(spec: dict, out, scheduler=None, n_workers=None, progress=True, on
         f"{len(done)} already in {res_path}, {len(todo)} to run")
     t0 = time.perf_counter()
     if todo:
-        own = client is None
-        cluster = None
-        if own:
-            client, cluster = make_client(scheduler, n_workers=n_workers or min(len(todo), os.cpu_count() or 1))
-        try:
+        from tqdm import tqdm
+        with ExitStack() as stack:
+            cluster = None
+            if client is None:
+                client, cluster = make_client(scheduler, n_workers=n_workers or min(len(todo), os.cpu_count() or 1))
+                if cluster is not None:
+                    stack.callback(cluster.close)
+                stack.callback(client.close)
             log(dashboard_line(client, embedded=cluster is not None))
             # A fresh token per run: cancelling an interrupted run's futures is asynchronous,
             # and a rerun on the same client under the same keys would be cancelled with them.
             run = uuid.uuid4().hex[:8]
-            keys = [f"walker-sweep-{c['cell_id']}-{run}" for c in todo]
-            futures = client.map(evaluate_cell, todo, key=keys, pure=False)
-            bar = None
-            if progress:
-                from tqdm import tqdm
-                bar = tqdm(total=len(cells), initial=len(done), desc="sweep", unit="cell")
-            n_done = len(done)
-            try:
-                for fut in as_completed(futures):
-                    try:
-                        res = fut.result()
-                    except Exception as e:  # noqa: BLE001 - say which cell failed
-                        raise SweepError(f"a cell failed ({type(e).__name__}: {e}); the finished cells "
-                                         f"are kept in {res_path}, rerun to resume") from e
-                    _append(res_path, format_rows(res["rows"], columns))
-                    r0 = res["rows"][0]
-                    _append(tim_path, f"{r0['cell_id']},{r0['cell_index']},{res['seconds']:.4f},"
-                                      f"{int(res['table_built'])},{res['pid']}\n")
-                    n_done += 1
-                    if bar is not None:
-                        bar.update(1)
-                    if on_cell is not None:
-                        on_cell(res, n_done, len(cells))
-            finally:
-                if bar is not None:
-                    bar.close()
-                for f in futures:
-                    f.cancel()
-        finally:
-            if own:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
+            futures = client.map(evaluate_cell, todo, key=[f"walker-sweep-{c['cell_id']}-{run}" for c in todo],
+                                 pure=False)
+            stack.callback(client.cancel, futures)
+            bar = stack.enter_context(tqdm(total=len(cells), initial=len(done), desc="sweep", unit="cell",
+                                           disable=not progress))
+            for n_done, fut in enumerate(as_completed(futures), start=len(done) + 1):
+                try:
+                    res = fut.result()
+                except Exception as e:  # noqa: BLE001 - say which cell failed
+                    raise SweepError(f"a cell failed ({type(e).__name__}: {e}); the finished cells "
+                                     f"are kept in {res_path}, rerun to resume") from e
+                _append(res_path, format_rows(res["rows"], columns))
+                r0 = res["rows"][0]
+                _append(tim_path, f"{r0['cell_id']},{r0['cell_index']},{res['seconds']:.4f},"
+                                  f"{int(res['table_built'])},{res['pid']}\n")
+                bar.update(1)
+                if on_cell is not None:
+                    on_cell(res, n_done, len(cells))
     _finalise(out, columns)
     secs = time.perf_counter() - t0
     log(f"sweep: done in {secs:.1f} s; {len(cells) * len(spec['velocities'])} rows in {res_path}")
