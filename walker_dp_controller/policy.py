@@ -299,6 +299,18 @@ class BlendedPolicy:
         return self.lo.action_names
 
     @property
+    def state_names(self):
+        return self.lo.state_names
+
+    @property
+    def state_axes(self):
+        return self.lo.state_axes      # the library's policies share one grid
+
+    @property
+    def model(self) -> str:
+        return self.lo.model
+
+    @property
     def v(self) -> float:
         return (1 - self.weight) * self.lo.v + self.weight * self.hi.v
 

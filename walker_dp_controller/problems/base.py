@@ -19,6 +19,13 @@ member               meaning
                      ``step_time``, ``forward_speed`` plus the walker's own)
 ===================  ==========================================================
 
+The linear laws and the speed blend (:mod:`walker_dp_controller.linear_laws`,
+:mod:`walker_dp_controller.control_laws`) use four more hooks, with defaults
+here: :meth:`Problem.return_step` (the model's step map on state and action
+arrays), :meth:`Problem.fixed_point` (an equilibrium's TOP state and
+actions), :meth:`Problem.action_ranges` (the DP's action grid) and
+:meth:`Problem.equilibrium_near` (an equilibrium from a nearby one's guess).
+
 and the hooks with defaults here: the cost of equations (3)-(5)
 (:meth:`Problem.cost_terms`, :meth:`Problem.cost`), the policy metadata, the
 solver workers, a refinement of the solved actions and the batched equilibria
@@ -53,6 +60,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from walker_sim import walkers
 from ..dp import costs
 
 # The paper's design velocities (m/s), Section III.
@@ -219,3 +227,33 @@ class Problem:
     def equilibria(self, policies, table, solved) -> list:
         """The equilibrium of every policy (``solved``: the (values, index) of each)."""
         return [self.equilibrium(p) for p in policies]
+
+    # -- the linear laws' and the speed blend's hooks --------------------------
+    def return_step(self, states, actions):
+        """The model's step map on states (..., n) and actions (..., m), both in table order.
+
+        Returns (next states (..., n), step time, fell), read from the
+        result's ``next_<state name>``; the walker's own step-map defaults
+        (the torso at rest at TOP) hold.
+        """
+        model = walkers.get(self.model).model_module()
+        r = model.step_map(*np.moveaxis(np.asarray(states, dtype=float), -1, 0),
+                           *np.moveaxis(np.asarray(actions, dtype=float), -1, 0), self.params)
+        return np.stack([getattr(r, "next_" + n) for n in self.state_names], axis=-1), r.step_time, r.fell
+
+    def fixed_point(self, eq: dict) -> tuple:
+        """(x*, u*) of an equilibrium dict: its TOP state and actions as arrays, in table order.
+
+        Default: the TOP pitch rate, then ``top_<name>`` of each other state
+        (0 where absent: an upright roll) and each action by its name.
+        """
+        x = [eq["top_pitch_rate"]] + [eq.get("top_" + n, 0.0) for n in self.state_names[1:]]
+        return np.array(x, dtype=float), np.array([eq[n] for n in self.action_names], dtype=float)
+
+    def action_ranges(self) -> tuple:
+        """(lo, hi) of each action over the DP's action grid; lo == hi: an action the walker holds."""
+        return tuple((float(np.min(a)), float(np.max(a))) for a in self.grid.action_axes(self.params))
+
+    def equilibrium_near(self, policy, guess: dict) -> dict:
+        """:meth:`equilibrium` of ``policy`` started from ``guess``, a nearby policy's (default: ignored)."""
+        return self.equilibrium(policy)

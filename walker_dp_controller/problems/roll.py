@@ -253,6 +253,12 @@ class RollProblem(Problem):
         eq.pop("jacobian")
         return eq
 
+    def equilibrium_near(self, policy, guess: dict) -> dict:
+        """The fixed point from ``guess``'s TOP pitch rate (two closed-loop steps, then Newton)."""
+        eq = equilibrium(policy, self.params, guess=guess["top_pitch_rate"], n_settle=2)
+        eq.pop("jacobian")
+        return eq
+
 
 def problem(name: str = "roll", **kwargs) -> RollProblem:
     """The roll problem (``name`` is the registry name, ``roll``)."""
@@ -285,7 +291,8 @@ def return_map(policy, x, p: RollParams = RollParams()):
     return np.column_stack([res.next_pitch_rate, res.next_roll, res.next_roll_rate]), res
 
 
-def equilibrium(policy, p: RollParams = RollParams(), guess: float = 0.8, tol: float = 1e-9) -> dict:
+def equilibrium(policy, p: RollParams = RollParams(), guess: float = 0.8, tol: float = 1e-9,
+                n_settle: int = 8) -> dict:
     """Closed-loop fixed point on the upright plane (roll = roll rate = 0) and its 3-D stability.
 
     By mirror symmetry the policy's step roll at roll = rate = 0 is zero (to
@@ -297,7 +304,7 @@ def equilibrium(policy, p: RollParams = RollParams(), guess: float = 0.8, tol: f
     eigenvalue modulus of the roll block), ``spectral_radius``, ``stable``.
     """
     w = guess
-    for _ in range(8):   # settle on the attractor first
+    for _ in range(n_settle):   # settle on the attractor first
         nx, r = return_map(policy, [[w, 0.0, 0.0]], p)
         if r.fell[0]:
             break

@@ -176,6 +176,19 @@ class TorsoProblem(Problem):
     def equilibrium(self, policy) -> dict:
         return equilibria([policy], self.params)[0]
 
+    def fixed_point(self, eq: dict) -> tuple:
+        """(x*, u*): the TOP state (pitch rate, torso angle) and the actions (the target is ``torso_angle``)."""
+        return (np.array([eq["top_pitch_rate"], eq["top_torso_state"]]),
+                np.array([eq["step_angle"], eq["ankle_torque"], eq["torso_angle"]]))
+
+    def action_ranges(self) -> tuple:
+        """The action grid's ranges; the vertical set holds the torso target at 0."""
+        return tuple((float(np.min(a)), float(np.max(a))) for a in self.grid.action_axes(self.params, self.vertical))
+
+    def equilibrium_near(self, policy, guess: dict) -> dict:
+        """The fixed point from ``guess``'s TOP state (two closed-loop steps, then Newton)."""
+        return equilibria([policy], self.params, guesses=[self.fixed_point(guess)[0]], n_iterate=2)[0]
+
 
 def problem(name: str = "torso", **kwargs) -> TorsoProblem:
     """The torso problem of ``name``: ``torso`` or ``torso-vertical`` (torso target held at 0)."""
