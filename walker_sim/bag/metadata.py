@@ -50,10 +50,9 @@ def bag_metadata(*, relative_path: str, topics: list, start_ns: int, end_ns: int
                  custom_data: dict | None = None) -> dict:
     """The ``rosbag2_bagfile_information`` mapping of a one-file MCAP bag.
 
-    ``topics``: dicts with ``name``, ``type``, ``offered_qos_profiles`` (list of
-    QoS dicts), ``type_description_hash`` and ``message_count``.
+    ``topics``: (name, :class:`~.msgdefs.MessageDefinition`, offered QoS dicts, message count).
     """
-    count = sum(t["message_count"] for t in topics)
+    count = sum(t[3] for t in topics)
     start = start_ns if count else 0
     duration = max(0, end_ns - start_ns) if count else 0
     return {
@@ -63,30 +62,17 @@ def bag_metadata(*, relative_path: str, topics: list, start_ns: int, end_ns: int
         "starting_time": {"nanoseconds_since_epoch": start},
         "message_count": count,
         "topics_with_message_count": [
-            {
-                "topic_metadata": {
-                    "name": t["name"],
-                    "type": t["type"],
-                    "serialization_format": "cdr",
-                    "offered_qos_profiles": list(t["offered_qos_profiles"]),
-                    "type_description_hash": t["type_description_hash"],
-                },
-                "message_count": t["message_count"],
-            }
-            for t in topics
-        ],
+            {"topic_metadata": {"name": name, "type": d.type_name, "serialization_format": "cdr",
+                                "offered_qos_profiles": list(qos),
+                                "type_description_hash": d.type_hash},
+             "message_count": n}
+            for name, d, qos, n in topics],
         # chunk compression is internal to the MCAP file: rosbag2 then writes ''
         "compression_format": "",
         "compression_mode": "",
         "relative_file_paths": [relative_path],
-        "files": [
-            {
-                "path": relative_path,
-                "starting_time": {"nanoseconds_since_epoch": start},
-                "duration": {"nanoseconds": duration},
-                "message_count": count,
-            }
-        ],
+        "files": [{"path": relative_path, "starting_time": {"nanoseconds_since_epoch": start},
+                   "duration": {"nanoseconds": duration}, "message_count": count}],
         "custom_data": dict(custom_data) if custom_data else None,
         "ros_distro": ROS_DISTRO,
     }

@@ -80,9 +80,7 @@ def message_definition(type_name: str) -> MessageDefinition:
     store = get_typestore(Stores.EMPTY)
     seen = set()
 
-    def text_of(name: str, depth: int) -> str:
-        if depth <= 0:
-            raise MessageDefinitionNotFoundError(f"dependencies of {root!r} nest too deeply")
+    def text_of(name: str) -> str:
         text = interface_file(name).read_text(encoding="utf-8")
         types = get_types_from_msg(text, name)
         store.register(types)
@@ -92,10 +90,10 @@ def message_definition(type_name: str) -> MessageDefinition:
             if dep not in seen:
                 seen.add(dep)
                 short = dep.replace("/msg/", "/")
-                out += "\n" + DELIMITER + "MSG: " + short + "\n" + text_of(dep, depth - 1)
+                out += "\n" + DELIMITER + "MSG: " + short + "\n" + text_of(dep)
         return out
 
-    text = text_of(root, 50)
+    text = text_of(root)
     installed = interface_file(root).with_suffix(".json")
     if installed.is_file():
         hashes = json.loads(installed.read_text(encoding="utf-8")).get("type_hashes", [])

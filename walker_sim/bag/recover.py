@@ -15,7 +15,6 @@ from pathlib import Path
 
 from .errors import BagUnreadableError, MessageDefinitionNotFoundError
 from .metadata import METADATA_FILE, write_metadata_yaml
-from .msgdefs import message_definition
 from .reader import BagReader, ReadReport, resolve_bag
 from .writer import DEFAULT_CHUNK_SIZE, BagWriter
 
@@ -48,22 +47,13 @@ class RecoveryReport:
         return "\n".join(lines)
 
 
-def _free_name(path: Path) -> Path:
+def _move_aside(path: Path) -> Path:
+    """Rename ``path`` to ``<path>.damaged`` (``.damaged.1``, ... if taken); returns the new path."""
     k = 0
-    while (out := path.with_name(f"{path.name}.{k}" if k else path.name)).exists():
+    while (out := path.with_name(f"{path.name}.damaged" + (f".{k}" if k else ""))).exists():
         k += 1
+    os.rename(path, out)
     return out
-
-
-def _add_topic(writer: BagWriter, reader: BagReader, cid: int) -> int:
-    """Add channel ``cid`` of the damaged file to ``writer`` with its recorded schema and QoS."""
-    ch = reader.channels[cid]
-    definition = reader.definition_of(ch)
-    if definition is None and reader.type_from_metadata(ch.topic):   # schema lost: look it up
-        definition = message_definition(reader.type_from_metadata(ch.topic))
-    if definition is None:
-        raise MessageDefinitionNotFoundError(f"the schema of {ch.topic} is lost")
-    return writer.add_topic(ch.topic, definition.type_name, reader.qos_of(ch), definition=definition)
 
 
 def recover_bag(bag, *, force: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZE) -> RecoveryReport:
@@ -72,7 +62,9 @@ def recover_bag(bag, *, force: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZ
     Returns a :class:`RecoveryReport`.  A bag that is already complete and has
     its ``metadata.yaml`` is left alone unless ``force``.  Raises
     :class:`BagUnreadableError` (leaving every file untouched) when not a
-    single topic or message can be read.
+    single topic or message can be read.  A topic whose schema record is lost
+    takes its type from ``metadata.yaml`` and its definition from the
+    installed files; without either, its messages are dropped.
     """
     bag_dir, mcap = resolve_bag(bag)
     reader = BagReader(mcap)
@@ -81,38 +73,41 @@ def recover_bag(bag, *, force: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZ
     custom = dict((reader.metadata or {}).get("custom_data") or {})
     writer = BagWriter(bag_dir, chunk_size, file_name=mcap.name, write_path=tmp, metadata_file=False,
                        custom_data=custom)
-    ids: dict = {}
+    ids: dict = {}    # channel id in the damaged file -> in the new one (None: cannot be written)
+
+    def add_topic(cid: int) -> int | None:
+        info = reader.topic_info(cid)
+        try:
+            return writer.add_topic(info.name, info.type_name, info.offered_qos_profiles,
+                                    definition=info.definition)
+        except (MessageDefinitionNotFoundError, ValueError):
+            return None
+
     skipped = 0
     try:
-        for cid, seq, log, pub, data, _name, _type in reader.raw_messages():
+        for cid, seq, log, pub, data, _info in reader.raw_messages():
             if cid not in ids:
-                try:
-                    ids[cid] = _add_topic(writer, reader, cid)
-                except MessageDefinitionNotFoundError:
-                    ids[cid] = None
+                ids[cid] = add_topic(cid)
             if ids[cid] is None:
                 skipped += 1
             else:
                 writer.write(ids[cid], data, log, pub, seq)
         for cid in sorted(set(reader.channels) - set(ids)):   # topics that kept no message
-            try:
-                _add_topic(writer, reader, cid)
-            except (MessageDefinitionNotFoundError, ValueError):
-                pass
+            add_topic(cid)
         report = reader.report
         report.messages -= skipped
         if not writer.counts and not reader.channels:
             raise BagUnreadableError(f"nothing could be read from {mcap} "
-                                     "(every file left as it was):\n"
-                                     + report.describe())
+                                     "(every file left as it was):\n" + report.describe())
         writer.custom_data["dp_walker.recovered_from"] = f"{mcap.name}.damaged"
     except BaseException:
         writer.close()
         tmp.unlink(missing_ok=True)
         raise
     writer.close()
-    out = RecoveryReport(str(bag_dir), str(mcap), repaired=True, messages=writer.message_count,
-                         per_topic=writer.counts, read=report)
+    counts = writer.counts
+    out = RecoveryReport(str(bag_dir), str(mcap), repaired=True, messages=sum(counts.values()),
+                         per_topic=counts, read=report)
     if report.ok and not force:
         tmp.unlink()
         if reader.metadata is not None:
@@ -120,14 +115,9 @@ def recover_bag(bag, *, force: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZ
             return out
         writer.info["custom_data"] = custom or None   # the file itself was fine
     else:
-        damaged = _free_name(mcap.with_name(mcap.name + ".damaged"))
-        os.rename(mcap, damaged)
+        out.damaged_path = str(_move_aside(mcap))
         os.rename(tmp, mcap)
-        out.damaged_path = str(damaged)
-    old_meta = bag_dir / METADATA_FILE
-    if old_meta.exists():
-        moved = _free_name(old_meta.with_name(METADATA_FILE + ".damaged"))
-        os.rename(old_meta, moved)
-        out.metadata_damaged_path = str(moved)
+    if (bag_dir / METADATA_FILE).exists():
+        out.metadata_damaged_path = str(_move_aside(bag_dir / METADATA_FILE))
     write_metadata_yaml(bag_dir, writer.info)
     return out
