@@ -304,6 +304,54 @@ def test_message_larger_than_a_chunk_gets_its_own_indexed_chunk(tmp_path):
         assert [bytes(raw) for c, _t, raw in r.messages() if c.topic == "/markers"] == [big]
 
 
+def test_write_many_ends_chunks_where_write_does(tmp_path):
+    """write_many (the library called through starmap for the messages that fit) makes the
+    same chunks, messages, sequences and metadata as one write() per message."""
+    rng = np.random.default_rng(3)
+    rows = []   # (topic, data, log, publish, sequence): sizes from 12 B to past the chunk size
+    for i in range(900):
+        topic = rng.choice(["/hip_state", "/clock", "/markers"], p=[0.6, 0.35, 0.05])
+        data = {"/hip_state": bm.joint_state_cdr(i), "/clock": bm.clock_cdr(i),
+                "/markers": bm.marker_array_cdr(T0, n=int(rng.integers(1, 40)))}[topic]
+        pub = None if i % 7 == 0 else T0 + i * 1000 - 5
+        seq = None if i % 5 == 0 else (1 << 32) + i if i % 11 == 0 else i
+        rows.append((topic, data, T0 + i * 1000, pub, seq))
+    layouts = []
+    for mode in ("write", "write_many"):
+        bag = tmp_path / mode
+        with BagWriter(bag, chunk_size=2048) as w:
+            ids = {t: w.add_topic(t, ty) for t, ty in (("/hip_state", bm.JOINT_STATE),
+                                                       ("/clock", bm.CLOCK),
+                                                       ("/markers", bm.MARKER_ARRAY))}
+            k = 0
+            while k < len(rows):   # runs of one topic, cut into batches of 1 to 60
+                j = k + 1
+                while j < len(rows) and rows[j][0] == rows[k][0] and j - k < rng.integers(1, 60):
+                    j += 1
+                if mode == "write":
+                    for t, data, log, pub, seq in rows[k:j]:
+                        w.write(ids[t], data, log, pub, seq)
+                else:
+                    w.write_many(rows[k][0], [r[1:] for r in rows[k:j]])
+                k = j
+        with open(bag / f"{mode}_0.mcap", "rb") as f:
+            reader = make_reader(f, validate_crcs=True)
+            chunks = [(c.uncompressed_size, c.message_start_time, c.message_end_time,
+                       sorted(c.message_index_offsets)) for c in reader.get_summary().chunk_indexes]
+            msgs = [(c.topic, m.data, m.log_time, m.publish_time, m.sequence)
+                    for _s, c, m in reader.iter_messages()]
+        info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        layouts.append((chunks, msgs, info["message_count"], info["duration"]))
+    assert layouts[0] == layouts[1]
+    chunks, msgs = layouts[0][:2]
+    assert len(chunks) > 20 and len(msgs) == len(rows)
+    counts = {}
+    for (topic, data, log, pub, seq), m in zip(rows, msgs):
+        assert m[:4] == (topic, data, log, log if pub is None else pub)
+        assert m[4] == (counts.get(topic, 0) if seq is None else seq & 0xFFFFFFFF)
+        counts[topic] = counts.get(topic, 0) + 1
+
+
 def test_writer_rejects_misuse(tmp_path):
     bag = tmp_path / "b"
     with BagWriter(bag) as w:

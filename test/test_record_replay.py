@@ -31,7 +31,7 @@ N = 2000                      # hip_state and /clock messages each: 2 s of a 1 k
 DEEP = QoSProfile(depth=N + 10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-DOMAINS = {"record": 40, "replay": 41, "kill": 42, "cli": 43}
+DOMAINS = {"record": 40, "replay": 41, "kill": 42, "cli": 43, "midchunk": 44}
 
 
 def run(args, env, timeout=60) -> subprocess.CompletedProcess:
@@ -191,6 +191,54 @@ def test_sigterm_finalizes_and_sigkill_is_recovered(tmp_path):
                 assert topics[f"/{name}/chatter"] == bm.STRING
                 assert [bm.deserialize(d, bm.STRING).data for t, d in got if t.endswith("chatter")] \
                     == words
+
+
+def test_recorder_killed_mid_chunk_is_recovered_and_read_by_both_readers(tmp_path):
+    """walker_record holds a half-full chunk (no flush interval reached) when SIGKILL lands:
+    that chunk is all that is lost; --recover rebuilds the bag, and rosbags and mcap
+    (every CRC checked) both read back the same prefix, byte for byte."""
+    domain = DOMAINS["midchunk"]
+    env = ros_env(domain, tmp_path)
+    bag = tmp_path / "mid"
+    chunk, n = 4096, 1000
+    payloads = [bm.joint_state_cdr(i) for i in range(n)]
+    per_chunk = chunk // (31 + len(payloads[0]))     # message records of 31 B + data
+    with Probe(domain, "midchunk_test_pub") as probe:
+        hip = probe.node.create_publisher(JointState, "/mid/hip_state", DEEP)
+        with Proc([exe("walker_record"), "-o", bag, "--topics", "hip_state", "--chunk-size",
+                   str(chunk), "--flush-interval", "600", "--ros-args", "-r", "__ns:=/mid"], env,
+                  tmp_path / "mid.log") as proc:
+            probe.wait_for(lambda: matched(proc, "/mid/hip_state")
+                           and hip.get_subscription_count() > 0, 30, "walker_record to match",
+                           procs=[proc])
+            for p in payloads:
+                hip.publish(p)
+            last = {"n": -1, "since": 0.0}
+
+            def settled() -> bool:   # no chunk filled for 1 s: the recorder has taken them all
+                got = read_bag(bag)[1].messages if (bag / "mid_0.mcap").exists() else 0
+                if got != last["n"]:
+                    last.update(n=got, since=time.monotonic())
+                return got > 0 and time.monotonic() - last["since"] > 1.0
+            probe.wait_for(settled, 60, "the recorder to take every message", procs=[proc])
+            rc, _out = stop(proc, signal.SIGKILL)
+    assert rc == -signal.SIGKILL and not (bag / "metadata.yaml").exists()
+    msgs, report = read_bag(bag)
+    on_disk = len(msgs)
+    assert 0 < n - on_disk <= per_chunk          # killed mid-chunk: at most that chunk is lost
+    assert [m.data for m in msgs] == payloads[:on_disk]
+    assert not report.complete and report.damage == []
+    res = run([exe("walker_record"), "--recover", str(bag)], env)
+    assert res.returncode == 0, res.stderr
+    assert f"recovered {on_disk} messages" in res.stdout
+    with Reader(bag) as r:
+        assert r.message_count == on_disk
+        by_rosbags = [(bytes(raw), t) for _c, t, raw in r.messages()]
+    with open(bag / "mid_0.mcap", "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()], validate_crcs=True)
+        assert reader.get_summary().statistics.message_count == on_disk
+        by_mcap = [(m.data, m.log_time) for _s, _c, m in reader.iter_messages()]
+    assert by_rosbags == by_mcap == [(m.data, m.log_time_ns) for m in msgs]
 
 
 def test_replay_and_record_command_lines(recorded, tmp_path):
