@@ -16,6 +16,7 @@ import yaml
 from builtin_interfaces.msg import Time
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
@@ -213,13 +214,16 @@ def test_recorder_killed_mid_chunk_is_recovered_and_read_by_both_readers(tmp_pat
                            procs=[proc])
             for p in payloads:
                 hip.publish(p)
+            # every message in the recorder's reader (acknowledged); then it takes them: no
+            # chunk filled for 1.5 s means they are all in its open chunk
+            assert hip.wait_for_all_acked(Duration(seconds=30))
             last = {"n": -1, "since": 0.0}
 
-            def settled() -> bool:   # no chunk filled for 1 s: the recorder has taken them all
+            def settled() -> bool:
                 got = read_bag(bag)[1].messages if (bag / "mid_0.mcap").exists() else 0
                 if got != last["n"]:
                     last.update(n=got, since=time.monotonic())
-                return got > 0 and time.monotonic() - last["since"] > 1.0
+                return got > 0 and time.monotonic() - last["since"] > 1.5
             probe.wait_for(settled, 60, "the recorder to take every message", procs=[proc])
             rc, _out = stop(proc, signal.SIGKILL)
     assert rc == -signal.SIGKILL and not (bag / "metadata.yaml").exists()

@@ -101,6 +101,14 @@ def qos_to_dict(qos) -> dict:
     }
 
 
+def check_options(parser: argparse.ArgumentParser, opts, checks) -> None:
+    """``parser.error`` (exit 2) for the first ``(flag, ok, requirement)`` that is not ok."""
+    for flag, ok, requirement in checks:
+        if not ok:
+            value = getattr(opts, flag.lstrip("-").replace("-", "_"))
+            parser.error(f"{flag} must be {requirement}, got {value}")
+
+
 def parse_topic_spec(spec: str) -> tuple:
     """'name' or 'name:pkg/msg/Type' -> (name, type or None)."""
     name, sep, type_name = spec.partition(":")
@@ -318,14 +326,10 @@ def main(args=None) -> int:
     opts = parser.parse_args(remove_ros_args(argv)[1:])
     if opts.recover:
         return _recover(opts.recover)
-    if opts.chunk_size < 1024:
-        parser.error(f"--chunk-size must be >= 1024 bytes, got {opts.chunk_size}")
-    if not opts.flush_interval > 0:
-        parser.error(f"--flush-interval must be > 0 s, got {opts.flush_interval}")
-    if opts.depth < 1:
-        parser.error(f"--depth must be >= 1, got {opts.depth}")
-    if opts.duration < 0:
-        parser.error(f"--duration must be >= 0 s, got {opts.duration}")
+    check_options(parser, opts, [("--chunk-size", opts.chunk_size >= 1024, ">= 1024 bytes"),
+                                 ("--flush-interval", opts.flush_interval > 0, "> 0 s"),
+                                 ("--depth", opts.depth >= 1, ">= 1"),
+                                 ("--duration", opts.duration >= 0, ">= 0 s")])
     try:
         topics = [parse_topic_spec(s) for s in (opts.topics or DEFAULT_TOPICS)]
         for _name, type_name in topics:

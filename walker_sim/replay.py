@@ -32,7 +32,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from walker_sim.bag import BagError, BagReader
-from walker_sim.record_node import message_class
+from walker_sim.record_node import check_options, message_class
 
 CLOCK_TOPIC = "/clock"
 # Reliable repairs of a sample lost on the way need it still in the history, and acks can take
@@ -147,12 +147,10 @@ def main(args=None) -> int:
     argv = list(sys.argv if args is None else args)
     parser = build_parser()
     opts = parser.parse_args(remove_ros_args(argv)[1:])
-    if not (math.isfinite(opts.rate) and opts.rate > 0):
-        parser.error(f"--rate must be a number > 0, got {opts.rate}")
-    if opts.depth < 1:
-        parser.error(f"--depth must be >= 1, got {opts.depth}")
-    if opts.wait_subscribers < 0:
-        parser.error(f"--wait-subscribers must be >= 0 s, got {opts.wait_subscribers}")
+    check_options(parser, opts, [("--rate", math.isfinite(opts.rate) and opts.rate > 0,
+                                  "a number > 0"),
+                                 ("--depth", opts.depth >= 1, ">= 1"),
+                                 ("--wait-subscribers", opts.wait_subscribers >= 0, ">= 0 s")])
     try:
         reader = BagReader(opts.bag)
         topics = reader.topics()
