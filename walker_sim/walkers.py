@@ -52,6 +52,7 @@ _ROS_ROLL = RosFields(hip_joints=RosFields.hip_joints + ("stance_roll", "hip_rol
                       status_extras=(("step_roll", "step_roll"), ("stance_roll", "phi"),
                                      ("stance_roll_rate", "rho")),
                       initial=("initial_roll", "initial_roll_rate"))
+_ROS_LEG_MASS = RosFields(top_joints=RosFields.top_joints + ("hip_pitch",))
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,7 @@ class Walker:
 _STATE_PLANAR = ("pitch_rate",)
 _STATE_TORSO = ("pitch_rate", "torso_angle")
 _STATE_ROLL = ("pitch_rate", "roll", "roll_rate")
+_STATE_LEG_MASS = ("pitch_rate", "swing_angle", "swing_rate")
 
 #: Every walker, in the order tools list them.
 WALKERS: dict[str, Walker] = {w.name: w for w in (
@@ -92,6 +94,9 @@ WALKERS: dict[str, Walker] = {w.name: w for w in (
     Walker("roll", "roll", "walker_sim.models.roll", "walker_dp_controller.problems.roll",
            _STATE_ROLL, ("step_angle", "step_roll", "ankle_torque"), "roll",
            "3D compass gait with roll (Section IV)", ros=_ROS_ROLL),
+    Walker("leg_mass", "leg_mass", "walker_sim.models.leg_mass", "walker_dp_controller.problems.leg_mass",
+           _STATE_LEG_MASS, ("step_angle", "ankle_torque"), "leg_mass",
+           "planar compass gait with leg masses and a hip servo (issue 15)", ros=_ROS_LEG_MASS),
 )}
 
 
