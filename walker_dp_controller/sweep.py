@@ -7,19 +7,12 @@ per desired velocity) followed by metrics, with the cells run as independent
 ``dask.distributed`` tasks on an embedded :class:`~distributed.LocalCluster`
 or on a user's scheduler.
 
-Spec (YAML, see ``sweeps/paper_weights.yaml``)::
-
-    model: planar                    # a registered walker with a sweep (SWEEP_MODELS)
-    velocities: [0.75, 1.0, 2.5, 5.0, 10.0]   # desired v (m/s) solved in every cell
-    schedule:                        # closed-loop settle test (default: Fig. 6)
-      velocities: [2.5, 1.0, 5.0, 0.75, 10.0, 2.5]   # each must be in `velocities`
-      hold: 5.0                      # s per entry
-    fixed: {n_states: 151}           # settings held at one value (others: defaults)
-    axes:                            # settings swept: the cells are the product
-      torque: [5, 10, 20]
-      swing: [0.5, 1, 2]
-    solver: {discount: 0.99, method: policy_iteration}
-    metrics: [equilibria, settle, energy, falls]   # the default; add `push` for push recovery
+A spec (YAML: ``sweeps/tiny.yaml``, every key explained in ``docs/sweep.md``) names
+the ``model`` (a walker of ``SWEEP_MODELS``), the ``velocities`` v solved in every
+cell, the closed-loop ``schedule`` (its ``velocities``, each one of those, and
+``hold``; default: Fig. 6), the settings held ``fixed`` and those swept as
+``axes`` (the cells are their product), the ``solver`` (``discount``,
+``method``) and the ``metrics`` (default: equilibria, settle, energy, falls).
 
 The settings of the planar model are :data:`PLANAR_SETTINGS` (name, unit,
 valid range, meaning); only ratios of the weights shape a policy, so
@@ -39,7 +32,6 @@ from __future__ import annotations
 import csv
 import hashlib
 import importlib.util
-import io
 import itertools
 import json
 import math
@@ -47,10 +39,9 @@ import os
 import threading
 import time
 import uuid
-from collections import OrderedDict
 from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
-from functools import partial
+from functools import lru_cache, partial
 from pathlib import Path
 from typing import Callable
 
@@ -153,22 +144,18 @@ class SweepModel:
     def name(self) -> str:
         return self.walker.name
 
-    def _groups(self, values: dict) -> dict:
-        out = {"weights": {}, "params": {}, "grid": {}}
-        for name, val in values.items():
-            s = self.settings[name]
-            out[s.group][s.field] = val
-        return out
-
     def make(self, values: dict):
         """The problem of a cell's setting values (the walker's defaults for the others)."""
         base = module_of(self.name).problem(self.name)
-        return replace(base, **{g: replace(getattr(base, g), **kw) for g, kw in self._groups(values).items()})
+        groups = {"weights": {}, "params": {}, "grid": {}}
+        for name, val in values.items():
+            groups[self.settings[name].group][self.settings[name].field] = val
+        return replace(base, **{g: replace(getattr(base, g), **kw) for g, kw in groups.items()})
 
     def group_of(self, values: dict) -> tuple:
-        """The key of what a cell's transition table depends on: the walker, its params and grid."""
-        g = self._groups(values)
-        return self.name, tuple(sorted(g["params"].items())), tuple(sorted(g["grid"].items()))
+        """What a cell's transition table and (unweighted) cost terms depend on: the walker, its
+        params and grid settings."""
+        return self.name, tuple(sorted((n, x) for n, x in values.items() if self.settings[n].group != "weights"))
 
     def defaults(self) -> dict:
         """{setting: value} of the walker's default problem (the paper's weights and model, the shipped grid)."""
@@ -457,7 +444,8 @@ def normalise_spec(raw) -> dict:
         axes[name] = [setting.check(v) for v in vals]
         if len(set(axes[name])) != len(axes[name]):
             raise SweepError(f"axis {name!r} repeats a value: {axes[name]}")
-    solver = _section(raw, "solver", "solver must be a mapping with `discount` and `method`", ("discount", "method"))
+    solver = _section(raw, "solver", "solver must be a mapping with `discount` and `method`",
+                      ("discount", "method"))
     discount = solver.get("discount", 0.99)
     if not _is_number(discount) or not 0 < discount < 1:
         raise SweepError(f"solver.discount must be in (0, 1), got {discount!r}")
@@ -501,8 +489,7 @@ def load_spec(path) -> dict:
 def expand_cells(spec: dict) -> list:
     """The cells of a normalised spec: dicts with cell_index, cell_id and all setting values."""
     model = get_model(spec["model"])
-    base = dict(model.defaults())
-    base.update(spec["fixed"])
+    base = {**model.defaults(), **spec["fixed"]}
     names = list(spec["axes"])
     metrics = spec.get("metrics", list(model.default_metrics))
     cells = []
@@ -517,24 +504,17 @@ def expand_cells(spec: dict) -> list:
 
 # --- one cell (runs on a worker) ---------------------------------------------
 
-_TABLES: "OrderedDict" = OrderedDict()
-_TABLES_LOCK = threading.Lock()
 TABLE_CACHE_SIZE = 4  # transition tables kept per worker process (a shipped-grid table is ~100 MiB)
+_TABLE_LOCK = threading.Lock()
 
 
-def _table_for(model: SweepModel, problem, values):
-    """The (cached) transition table and cost terms of a cell's (parameters, grid) group."""
-    key = model.group_of(values)
-    with _TABLES_LOCK:
-        if key in _TABLES:
-            _TABLES.move_to_end(key)
-            return _TABLES[key], False
-        table = problem.build_table()
-        terms = problem.cost_terms(table)
-        _TABLES[key] = (table, terms)
-        while len(_TABLES) > TABLE_CACHE_SIZE:
-            _TABLES.popitem(last=False)
-        return _TABLES[key], True
+@lru_cache(maxsize=TABLE_CACHE_SIZE)
+def _table(group: tuple):
+    """The transition table and cost terms of a (parameters, grid) group, :meth:`SweepModel.group_of`."""
+    name, settings = group
+    problem = get_model(name).make(dict(settings))
+    table = problem.build_table()
+    return table, problem.cost_terms(table)
 
 
 def evaluate_cell(cell: dict) -> dict:
@@ -548,7 +528,10 @@ def evaluate_cell(cell: dict) -> dict:
     model = get_model(cell["model"])
     values = cell["values"]
     problem = model.make(values)
-    (table, terms), built = _table_for(model, problem, values)
+    with _TABLE_LOCK:   # one build at a time, so that `built` says whether this cell built its table
+        misses = _table.cache_info().misses
+        table, terms = _table(model.group_of(values))
+        built = _table.cache_info().misses > misses
     opts = SolverOptions(discount=cell["solver"]["discount"], method=cell["solver"]["method"])
     policies, fell = {}, {}
     for v in cell["velocities"]:
@@ -579,16 +562,13 @@ def _fmt(x) -> str:
     return str(x)
 
 
-def format_rows(rows, columns) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    for r in rows:
-        w.writerow([_fmt(r.get(c)) for c in columns])
-    return buf.getvalue()
+def format_rows(rows, columns) -> list:
+    """The csv fields of ``rows`` (dicts) in ``columns`` order: floats as repr, missing as empty."""
+    return [[_fmt(r.get(c)) for c in columns] for r in rows]
 
 
 def read_results(path) -> list:
-    """Rows of a results.csv as dicts of strings (empty string = missing)."""
+    """Rows of a sweep's csv (results.csv, timings.csv) as dicts of strings (empty string = missing)."""
     path = Path(path)
     if not path.is_file():
         return []
@@ -600,7 +580,7 @@ def _load_done(out: Path, columns, cells) -> set:
     """Keep the complete cells already in results.csv (rewriting it without partial ones); return their ids."""
     path = out / RESULTS_NAME
     if not path.is_file():
-        path.write_text(",".join(columns) + "\n")
+        _append(path, [columns])
         return set()
     with path.open(newline="") as f:
         reader = csv.reader(f)
@@ -636,14 +616,14 @@ def _finalise(out: Path, columns):
     """Rewrite results.csv sorted by (cell_index, v): the same bytes whatever the scheduling."""
     path = out / RESULTS_NAME
     with path.open(newline="") as f:
-        rows = list(csv.DictReader(f))
-    rows.sort(key=lambda r: (int(r["cell_index"]), float(r["v"])))
-    _rewrite(path, columns, [[r[c] for c in columns] for r in rows])
+        rows = list(csv.reader(f))[1:]
+    ic, iv = columns.index("cell_index"), columns.index("v")
+    _rewrite(path, columns, sorted(rows, key=lambda r: (int(r[ic]), float(r[iv]))))
 
 
-def _append(path: Path, text: str):
-    with path.open("a") as f:
-        f.write(text)
+def _append(path: Path, rows):
+    with path.open("a", newline="") as f:
+        csv.writer(f, lineterminator="\n").writerows(rows)
         f.flush()
         os.fsync(f.fileno())
 
@@ -728,7 +708,7 @@ def run_sweep(spec: dict, out, scheduler=None, n_workers=None, progress=True, on
     todo = [c for c in cells if c["cell_id"] not in done]
     res_path, tim_path = out / RESULTS_NAME, out / TIMINGS_NAME
     if not tim_path.is_file():
-        tim_path.write_text("cell_id,cell_index,seconds,table_built,worker_pid\n")
+        _append(tim_path, [["cell_id", "cell_index", "seconds", "table_built", "worker_pid"]])
     log(f"sweep: {len(cells)} cells x {len(spec['velocities'])} velocities; "
         f"{len(done)} already in {res_path}, {len(todo)} to run")
     t0 = time.perf_counter()
@@ -737,7 +717,7 @@ def run_sweep(spec: dict, out, scheduler=None, n_workers=None, progress=True, on
         with ExitStack() as stack:
             cluster = None
             if client is None:
-                client, cluster = make_client(scheduler, n_workers=n_workers or min(len(todo), os.cpu_count() or 1))
+                client, cluster = make_client(scheduler, n_workers or min(len(todo), os.cpu_count() or 1))
                 if cluster is not None:
                     stack.callback(cluster.close)
                 stack.callback(client.close)
@@ -758,8 +738,8 @@ def run_sweep(spec: dict, out, scheduler=None, n_workers=None, progress=True, on
                                      f"are kept in {res_path}, rerun to resume") from e
                 _append(res_path, format_rows(res["rows"], columns))
                 r0 = res["rows"][0]
-                _append(tim_path, f"{r0['cell_id']},{r0['cell_index']},{res['seconds']:.4f},"
-                                  f"{int(res['table_built'])},{res['pid']}\n")
+                _append(tim_path, [[r0["cell_id"], r0["cell_index"], f"{res['seconds']:.4f}",
+                                    int(res["table_built"]), res["pid"]]])
                 bar.update(1)
                 if on_cell is not None:
                     on_cell(res, n_done, len(cells))
