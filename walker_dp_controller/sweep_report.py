@@ -38,6 +38,10 @@ def _f(x):
     return float(x) if x not in ("", None) else float("nan")
 
 
+#: the per-velocity columns a cell keeps, as lists over its velocities, and how each is read
+PER_V = {"v": float, "forward_speed": _f, "energy_per_metre": _f, "fell_from_standing": lambda x: int(x or 0)}
+
+
 def load_cells(directory):
     """(spec, cells): one dict per cell with its settings, cell metrics and per-v arrays."""
     d = Path(directory)
@@ -52,8 +56,7 @@ def load_cells(directory):
         raise SweepError(f"{res_path} has no rows yet; let the sweep finish (or resume it) first")
     metric_names = spec.get("metrics", list(model.default_metrics))
     cell_cols = [c for n in metric_names for c in model.metric(n).cell_columns]
-    needed = ["cell_id", "cell_index", "v", "forward_speed", "energy_per_metre", "fell_from_standing",
-              *model.settings, *cell_cols]
+    needed = ["cell_id", "cell_index", *PER_V, *model.settings, *cell_cols]
     lacking = [c for c in needed if c not in rows[0]]
     if lacking:
         raise SweepError(f"{res_path} lacks the column(s) {', '.join(lacking)} (written by another build "
@@ -63,11 +66,9 @@ def load_cells(directory):
         c = cells.setdefault(r["cell_id"], {
             "cell_id": r["cell_id"], "cell_index": int(r["cell_index"]),
             **{s: _f(r[s]) for s in model.settings}, **{k: _f(r[k]) for k in cell_cols},
-            "v": [], "forward_speed": [], "energy_per_metre": [], "fell_from_standing": []})
-        c["v"].append(float(r["v"]))
-        c["forward_speed"].append(_f(r["forward_speed"]))
-        c["energy_per_metre"].append(_f(r["energy_per_metre"]))
-        c["fell_from_standing"].append(int(r["fell_from_standing"] or 0))
+            **{k: [] for k in PER_V}})
+        for k, read in PER_V.items():
+            c[k].append(read(r[k]))
     out = sorted(cells.values(), key=lambda c: c["cell_index"])
     n_expected = math.prod(len(vals) for vals in spec["axes"].values())
     spec["_complete"] = len(out) == n_expected
@@ -80,10 +81,10 @@ def feasible(c) -> bool:
     return c["falls"] == 0 and all(math.isfinite(c[k]) for k, _, _ in OBJECTIVES)
 
 
-def dominates(a, b) -> bool:
+def dominates(a, b, objectives=OBJECTIVES) -> bool:
     """a is no worse than b in every objective and better in one."""
     better = False
-    for k, _, sign in OBJECTIVES:
+    for k, _, sign in objectives:
         da, db = sign * a[k], sign * b[k]
         if da < db - 1e-12:
             return False
@@ -119,38 +120,33 @@ def _label(spec, c) -> str:
 
 def fig_fronts(spec, cells, path):
     import matplotlib.pyplot as plt
-    front = {c["cell_id"] for c in pareto(cells)}
+    front = pareto(cells)
     paper = {c["cell_id"] for c in paper_cells(spec, cells)}
-    pairs = [(0, 2), (0, 1), (1, 2)]
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.8), layout="constrained")
     model = get_model(spec["model"])
     names = list(spec["axes"])
     param_axes = [n for n in names if model.settings[n].group != "weights" and len(spec["axes"][n]) > 1]
     colour_key = (param_axes or names or [None])[0]
     ok = [c for c in cells if feasible(c)]
-    pp_cells = [c for c in cells if c["cell_id"] in paper and feasible(c)]
+    pp_cells = [c for c in ok if c["cell_id"] in paper]
     base = peers(spec, cells, pp_cells[0]) if pp_cells else ok
     cvals = np.array([c[colour_key] for c in ok]) if colour_key else np.zeros(len(ok))
     use_log = colour_key and np.all(cvals > 0) and cvals.max() / max(cvals.min(), 1e-300) > 8
     cnorm = np.log10(cvals) if use_log else cvals
-    for ax, (i, j) in zip(axes, pairs):
+    for ax, (i, j) in zip(axes, [(0, 2), (0, 1), (1, 2)]):
         ki, li, _ = OBJECTIVES[i]
         kj, lj, _ = OBJECTIVES[j]
         x = np.array([c[ki] for c in ok])
         y = np.array([c[kj] for c in ok])
         sc = ax.scatter(x, y, c=cnorm, cmap="viridis", s=36, zorder=2)
         # the front of this pair of objectives alone (at the paper's model parameters), dashed
-        si, sj = OBJECTIVES[i][2], OBJECTIVES[j][2]
-        two = [c for c in base if not any((si * o[ki] >= si * c[ki] and sj * o[kj] >= sj * c[kj])
-                                          and (si * o[ki] > si * c[ki] or sj * o[kj] > sj * c[kj])
-                                          for o in base)]
-        two.sort(key=lambda c: c[ki])
+        two = sorted((c for c in base if not any(dominates(o, c, (OBJECTIVES[i], OBJECTIVES[j])) for o in base)),
+                     key=lambda c: c[ki])
         if len(two) > 1:
             ax.step([c[ki] for c in two], [c[kj] for c in two], where="post", ls="--", color="0.4", lw=1,
                     zorder=1, label="front of this pair" + (" at the paper's model parameters"
                                                            if pp_cells and param_axes else ""))
-        fr = [c for c in ok if c["cell_id"] in front]
-        ax.scatter([c[ki] for c in fr], [c[kj] for c in fr], s=110, facecolors="none",
+        ax.scatter([c[ki] for c in front], [c[kj] for c in front], s=110, facecolors="none",
                    edgecolors="k", linewidths=1.2, zorder=3, label="non-dominated (3 objectives)")
         ax.scatter([c[ki] for c in pp_cells], [c[kj] for c in pp_cells], marker="*", s=320, c="red",
                    edgecolors="k", zorder=4, label="paper's weights")
@@ -176,14 +172,11 @@ def _slice_axes(spec, cells):
     x and y are the first two multi-valued axes, rows the third (if any);
     every other axis is held at the paper's value where swept, else its first.
     """
-    model = get_model(spec["model"])
-    defaults = model.defaults()
+    defaults = get_model(spec["model"]).defaults()
     multi = [k for k, v in spec["axes"].items() if len(v) > 1]
     if not multi:
         return None
-    kx = multi[0]
-    ky = multi[1] if len(multi) > 1 else None
-    kr = multi[2] if len(multi) > 2 else None
+    kx, ky, kr = (multi + [None, None])[:3]
     others = {k: float(defaults[k]) if float(defaults[k]) in vals else vals[0]
               for k, vals in spec["axes"].items() if k not in (kx, ky, kr)}
     sl = [c for c in cells if all(c[k] == v for k, v in others.items())]
@@ -218,10 +211,9 @@ def fig_maps(spec, cells, path):
             grid = np.full((len(ys), len(xs)), np.nan)
             unsettled = np.zeros((len(ys), len(xs)), dtype=bool)
             for c in sl:
-                if kr and c[kr] != rv:
-                    continue
-                grid[ys.index(c[ky]) if ky else 0, xs.index(c[kx])] = c[k]
-                unsettled[ys.index(c[ky]) if ky else 0, xs.index(c[kx])] = c["unsettled_segments"] > 0
+                if not kr or c[kr] == rv:
+                    at = ys.index(c[ky]) if ky else 0, xs.index(c[kx])
+                    grid[at], unsettled[at] = c[k], c["unsettled_segments"] > 0
             im = ax.imshow(grid, origin="lower", aspect="auto", cmap="magma" if k == "falls" else "viridis",
                            vmin=vmin, vmax=vmax)
             for i in range(len(ys)):
@@ -327,9 +319,7 @@ def summary(spec, cells, figures=()) -> str:
             "|---|---:|---:|---:|---:|---:|"]
     if paper:
         p = paper[0]
-        lines += ["## The paper's weights", ""]
-        lines += head + [_cell_row(spec, p, " (paper)")]
-        lines.append("")
+        lines += ["## The paper's weights", "", *head, _cell_row(spec, p, " (paper)"), ""]
         if not feasible(p):
             lines.append("The paper's cell is infeasible here (a policy or the schedule run falls).")
         else:
