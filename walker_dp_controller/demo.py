@@ -23,6 +23,7 @@ lists the options.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -37,9 +38,10 @@ from pathlib import Path
 
 from walker_sim import walkers
 
-PAPER_SCHEDULE = (2.5, 1.0, 5.0, 0.75, 10.0, 2.5)
+# the paper's schedule; the TOP pitch rate band (rad/s) around the policy's equilibrium
+from .closed_loop import FIG6_SCHEDULE as PAPER_SCHEDULE, SETTLE_TOL as SETTLE_TOLERANCE, steps_to_settle
+
 _PREDICT_WITHIN_S = 4.0      # s: predict a step's end only this close to a switch (no step is longer)
-SETTLE_TOLERANCE = 0.03      # rad/s, TOP pitch rate band around the policy's equilibrium
 
 
 # -- the analysis (pure) ---------------------------------------------------------------
@@ -107,50 +109,38 @@ def first_answered_by(policy, steps: list, start: int) -> int | None:
 
 def analyse(segments: list, steps: list, leg_length: float,
             tolerance: float = SETTLE_TOLERANCE) -> list:
-    """Fill each segment's ``result`` from the TOPs and commands of the run.
+    """Fill each segment's ``result`` from the TOPs and commands of the run; returns ``segments``.
 
     The TOPs that result from a segment's commands are ``switch_top + 1 ..
     next switch_top``.  ``steps_to_settle`` counts the TOPs after the switch
     until the TOP pitch rate stays within ``tolerance`` of the policy's
-    equilibrium (None if it never does); ``mean_speed`` is the distance
-    walked over the settled steps (step length ``2 l sin(phi / 2)``) divided
-    by their time, or over all the segment's steps if it never settles.
+    equilibrium (0 if it is there at the switch TOP, None if it never does);
+    ``mean_speed`` is the distance walked over the settled steps (step length
+    ``2 l sin(phi / 2)``) divided by their time, or over all the segment's
+    steps if it never settles.
     """
-    from walker_sim.models.planar import PlanarParams, forward_speed
-    params = PlanarParams(leg_length=leg_length)
-    out = []
     for i, seg in enumerate(segments):
         s = seg.switch_top
         e = segments[i + 1].switch_top if i + 1 < len(segments) else len(steps) - 1
         if s is None or e is None or e <= s or e >= len(steps):
             seg.result = {"complete": False}
-            out.append(seg)
             continue
         rates = [steps[k].pitch_rate for k in range(s, e + 1)]
-        # j: the first TOP from which every pitch rate stays within tolerance
-        j = next((k + 1 for k in reversed(range(len(rates)))
-                  if not abs(rates[k] - seg.desired_rate) <= tolerance), 0)
-        settled = j < len(rates)
-        first = s + (j if settled else 0)
-        first = min(first, e - 1)                    # at least one step to average over
-        dist = 0.0
-        for k in range(first, e):
-            st = steps[k]
-            dt = (steps[k + 1].stamp_ns - st.stamp_ns) * 1e-9
-            if st.step_angle is not None:
-                dist += float(forward_speed(st.step_angle, dt, params)) * dt
+        n = steps_to_settle(rates, seg.desired_rate, tolerance)   # 1 + the first TOP that stays settled
+        first = min(s + (n - 1 if n else 0), e - 1)               # at least one step to average over
+        dist = sum(2 * leg_length * math.sin(st.step_angle / 2) for st in steps[first:e]
+                   if st.step_angle is not None)
         span = (steps[e].stamp_ns - steps[first].stamp_ns) * 1e-9
         seg.result = {
             "complete": True,
             "steps": e - s,
-            "steps_to_settle": j if settled else None,
+            "steps_to_settle": None if n is None else n - 1,
             "final_top_rate": rates[-1],
             "mean_top_rate": sum(rates[first - s:]) / len(rates[first - s:]),
             "mean_speed": dist / span if span > 0 else float("nan"),
-            "settled": settled,
+            "settled": n is not None,
         }
-        out.append(seg)
-    return out
+    return segments
 
 
 def format_table(segments: list) -> str:
@@ -170,11 +160,9 @@ def format_table(segments: list) -> str:
 # -- processes -------------------------------------------------------------------------
 def find_executable(name: str) -> str:
     """An executable of this package: next to this one, next to sys.executable, or on PATH."""
-    here = Path(sys.argv[0]).parent if sys.argv and sys.argv[0] else None
-    for d in (here, Path(sys.executable).parent, Path(sys.argv[0]).resolve().parent if here else None):
-        if d is not None and (d / name).is_file() and os.access(d / name, os.X_OK):
-            return str(d / name)
-    found = shutil.which(name)
+    me = [Path(sys.argv[0]).parent, Path(sys.argv[0]).resolve().parent] if sys.argv and sys.argv[0] else []
+    dirs = [*me[:1], Path(sys.executable).parent, *me[1:], os.environ.get("PATH", os.defpath)]
+    found = shutil.which(name, path=os.pathsep.join(map(str, dirs)))
     if found:
         return found
     raise FileNotFoundError(f"executable {name!r} not found next to {sys.argv[0]}, next to "
@@ -258,8 +246,8 @@ class Run:
         self.executor.add_node(self.node)
         self.cmd_vel = self.node.create_publisher(Twist, "cmd_vel", qos_profile("cmd_vel"))
         self.node.create_subscription(JointState, "top", self._on_top, qos_profile("top"))
-        self.cmd_sub = self.node.create_subscription(JointState, "step_command", self._on_cmd,
-                                                     qos_profile("step_command", depth=100))
+        self.node.create_subscription(JointState, "step_command", self._on_cmd,
+                                      qos_profile("step_command", depth=100))
         self.node.create_subscription(DiagnosticStatus, "status", self._on_status,
                                       qos_profile("status"))
         # with step_command, this makes the demo one of the nodes the controller waits for
@@ -468,11 +456,9 @@ def stop_all(children: dict, run: "Run") -> dict:
     for key in ("walker_sim", "walker_dp_controller", "walker_record"):
         if key not in children:
             continue
-        if key == "walker_record":
-            try:   # the sim's final status must reach the recorder before it stops
+        if key == "walker_record":   # the sim's final status must reach the recorder before it stops
+            with contextlib.suppress(DemoError, KeyboardInterrupt):
                 run.spin_until(lambda: run.status.get("state") == "stopped", 5.0, "the final status")
-            except (DemoError, KeyboardInterrupt):
-                pass
         try:
             codes[key] = children[key].stop(timeout=60.0 if key == "walker_record" else 10.0)
         except KeyboardInterrupt:      # a second Ctrl-C: still stop the rest
