@@ -17,7 +17,6 @@ split evenly over the workers.
 from __future__ import annotations
 
 import argparse
-import logging
 import os
 import platform
 import tempfile
@@ -41,10 +40,8 @@ def _warm(x):
 
 
 def throughput(spec, n_workers: int) -> dict:
-    from distributed import Client, LocalCluster
-    with LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                      dashboard_address="127.0.0.1:0", host="127.0.0.1",
-                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+    client, cluster = sweep.make_client(n_workers=n_workers)   # the embedded cluster `walker_dp sweep` runs
+    with cluster, client:
         client.wait_for_workers(n_workers, timeout=120)
         client.gather(client.map(_warm, range(n_workers), pure=False))
         with tempfile.TemporaryDirectory(prefix="bench_sweep_") as out:

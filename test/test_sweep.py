@@ -8,7 +8,6 @@ started here is ended in a finally, by its pid.
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -25,6 +24,7 @@ yaml = pytest.importorskip("yaml")
 pytest.importorskip("distributed")
 
 from walker_dp_controller import sweep  # noqa: E402
+from walker_dp_controller.demo import stop_process  # noqa: E402
 from walker_dp_controller.sweep import SweepError  # noqa: E402
 from walker_dp_controller.problems import module_of  # noqa: E402
 
@@ -52,16 +52,6 @@ def baseline(spec, tmp_path_factory):
     res = sweep.run_sweep(spec, out, n_workers=2, progress=False, log=quiet)
     assert res["computed"] == N_CELLS and res["skipped"] == 0
     return out
-
-
-def _stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
 
 
 @contextmanager
@@ -94,12 +84,7 @@ def external_cluster(tmp_path, n_workers=2):
         if client is not None:
             client.close()
         for p in reversed(procs):
-            _stop(p)
-
-
-def _cells_in(path):
-    with open(path, newline="") as f:
-        return {r["cell_id"] for r in csv.DictReader(f)}
+            stop_process(p)
 
 
 # --- spec ---------------------------------------------------------------------
@@ -238,8 +223,7 @@ def test_external_cluster_gives_identical_results(baseline, spec, cluster, tmp_p
     res = sweep.run_sweep(spec, out, scheduler=client.scheduler.address, progress=False, log=quiet)
     assert res["computed"] == N_CELLS
     # both worker processes took part
-    with open(out / sweep.TIMINGS_NAME, newline="") as f:
-        pids = {int(r["worker_pid"]) for r in csv.DictReader(f)}
+    pids = {int(r["worker_pid"]) for r in sweep.read_results(out / sweep.TIMINGS_NAME)}
     assert pids == {p.pid for p in procs[1:]}
     assert (out / sweep.RESULTS_NAME).read_bytes() == (baseline / sweep.RESULTS_NAME).read_bytes()
 
@@ -286,7 +270,7 @@ def test_interrupted_sweep_resumes_without_redoing_cells(baseline, spec, tmp_pat
             Client(lc) as client:
         with pytest.raises(Interrupt):
             sweep.run_sweep(spec, out, client=client, progress=False, log=quiet, on_cell=stop_after_four)
-        first = _cells_in(out / sweep.RESULTS_NAME)
+        first = {r["cell_id"] for r in sweep.read_results(out / sweep.RESULTS_NAME)}
         assert len(first) == 4
         # a crash while writing: the last cell's rows are cut short, so that cell must be redone
         lines = (out / sweep.RESULTS_NAME).read_text().splitlines(keepends=True)
@@ -294,8 +278,7 @@ def test_interrupted_sweep_resumes_without_redoing_cells(baseline, spec, tmp_pat
         (out / sweep.RESULTS_NAME).write_text("".join(lines[:-2]) + lines[-2][:20])
         res = sweep.run_sweep(spec, out, client=client, progress=False, log=quiet)
     assert res["skipped"] == 3 and res["computed"] == N_CELLS - 3
-    with open(out / sweep.TIMINGS_NAME, newline="") as f:
-        runs = [r["cell_id"] for r in csv.DictReader(f)]
+    runs = [r["cell_id"] for r in sweep.read_results(out / sweep.TIMINGS_NAME)]
     assert len(runs) == 4 + N_CELLS - 3 and runs.count(cut) == 2
     assert all(runs.count(c) == 1 for c in first - {cut})
     assert (out / sweep.RESULTS_NAME).read_bytes() == (baseline / sweep.RESULTS_NAME).read_bytes()
