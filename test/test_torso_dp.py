@@ -1,4 +1,6 @@
 """Torso DP on a tiny grid: table layout, vertical slice, eq. (5), solver agreement, file format."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -109,7 +111,8 @@ def test_vertical_design_holds_the_torso_at_zero(table):
 
 def test_both_sets_from_one_table_match_their_own_designs(table, tmp_path):
     """What `walker_dp solve --model torso --vertical-out DIR` does: torso-vertical on the torso table."""
-    probs = [TorsoProblem(P, TINY), TorsoProblem(P, TINY, vertical=True)]
+    grid = dataclasses.replace(TINY, refine_levels=1)    # one refinement round shows the sharing as well as three
+    probs = [TorsoProblem(P, grid), TorsoProblem(P, grid, vertical=True)]
     done, shared = design_libraries(probs, (2.0,), [tmp_path / "torso", tmp_path / "torso_vertical"], table=table)
     assert shared is table and done[1][1]["table_seconds"] == 0.0
     for prob, (pols, _), d in zip(probs, done, ("torso", "torso_vertical")):
