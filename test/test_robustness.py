@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from walker_dp_controller.analysis.robustness import core
-from walker_dp_controller.analysis.robustness import planar as rb
+from walker_dp_controller.analysis.robustness import planar as rb, roll, torso
 from walker_dp_controller.cli import main
 from walker_dp_controller.analysis.compare import _iterate
 from walker_dp_controller.control_laws import LawFactory
@@ -78,7 +78,7 @@ def test_terrain_threshold_and_its_fall(laws):
     x = law.equilibrium["top_pitch_rate"]
     a, why = rb.max_terrain(law, x, QUICK)
     assert 0.0 < a < pert.clearance(law.equilibrium["step_angle"]) and why in pert.REASONS
-    base = rb._seeded("terrain", QUICK.seeds, QUICK.terrain_steps)
+    base = rb._terrain(QUICK.seeds, QUICK.terrain_steps)
     r = rb.rollout(law, np.full(QUICK.seeds, x), QUICK.terrain_steps, height_changes=a * base)
     assert r.alive.all()
     # the same ground on the 1 ms simulator (seed 0)
@@ -142,6 +142,20 @@ def small_lib(tmp_path, lib):
     return d
 
 
+# coarser still than each Spec.QUICK, for the command-line tests (they test the plumbing, not the numbers)
+CLI_QUICK = {rb: dict(basin_points=11, basin_steps=30, push_steps=12, terrain_steps=15, mismatch_steps=15,
+                      noise_steps=15, seeds=2, scan=6, refine=4),
+             torso: dict(steps=12, basin_rates=6, basin_torso=3, seeds=2, scan=6, refine=4),
+             roll: dict(steps=12, basin_stride=4, basin_pitch_rates=6, seeds=2, scan=6, refine=4)}
+
+
+@pytest.fixture
+def coarse_quick(monkeypatch):
+    """``--quick`` runs each walker's Spec.quick(), here made coarser (CLI_QUICK)."""
+    for m, kw in CLI_QUICK.items():
+        monkeypatch.setattr(m.Spec, "QUICK", {**m.Spec.QUICK, **kw})
+
+
 @pytest.fixture
 def scaffold_spy(monkeypatch):
     """Counts the reports and figures written by the scaffold's one writer (core.Report, core.Figures)."""
@@ -161,7 +175,7 @@ def scaffold_spy(monkeypatch):
     return calls
 
 
-def test_cli_writes_the_report_and_figures(tmp_path, small_lib, capsys, scaffold_spy):
+def test_cli_writes_the_report_and_figures(tmp_path, small_lib, capsys, scaffold_spy, coarse_quick):
     out = tmp_path / "docs" / "robustness.md"
     rc = main(["robustness", "--model", "planar", "--policies", str(small_lib), "--out", str(out),
                "--quick", "--quiet", "--controllers", "dp,gain_scheduled"])
@@ -197,7 +211,7 @@ def test_cli_refuses_bad_input(argv, msg, capsys, tmp_path):
     ("torso-vertical", ("robustness_torso_vertical_push", "robustness_torso_vertical_basin"),
      ("flat ground", "| 5 |")),
 ])
-def test_cli_writes_the_torso_and_roll_reports(model, figures, words, tmp_path, capsys, scaffold_spy):
+def test_cli_writes_the_torso_and_roll_reports(model, figures, words, tmp_path, capsys, scaffold_spy, coarse_quick):
     """walker_dp robustness --model torso|roll on a one-policy library: the DP tables' report and
     its two figures, from the same scaffold writer as the planar report; the linear laws are planar only."""
     src = default_policy_dir(model)

@@ -67,6 +67,13 @@ def test_cell_formats():
     assert core.intervals(np.arange(6.0), np.array([1, 1, 0, 1, 0, 1], bool)) == [(0, 1), (3, 3), (5, 5)]
     assert core.intervals([0.0, 1.0], [False, False]) == []
     assert core.most_common(["b", "a", "b"]) == "b" and core.most_common(["b", "a"]) == "a"
+    assert core.most_common(["", "", "x"], skip="") == "x" and core.most_common(["", ""], skip="") == "ok"
+    assert core.Threshold(1.5, None, "beyond scan").cell() == ">= 1.500"
+    assert core.Threshold(0.25, 0.26, "no_top").cell(".2f") == "0.25; no_top"
+    assert core.bracket({"a": 2.0, "b": 0.0}) == [("a", 2.0 * 0.97), ("a", 2.0 * 1.03)]
+    rows = [_Row(0.5, 0.1, 2.0), _Row(5.0, 1.0, 1.0), _Row(10.0, 1.5, 1.0)]
+    assert core.extreme(rows, lambda r: r.x) == "1.000 (v = 5)"       # the first of the least
+    assert core.extreme(rows, lambda r: r.x, max, ".1f", end=lambda r: True, unit=" N s") == ">= 2.0 N s (v = 0.5)"
 
 
 @dataclass
@@ -97,6 +104,22 @@ def test_report_tables_and_cross_check():
     none = core.Report()
     none.cross_check([], lambda agree, n: "never")
     assert none.lines == []
+
+
+def test_loop_helpers():
+    loop = core.closed_loop([[1.0], [2.0]], 3, lambda k, i, x: (x + 1.0, np.where(x[:, 0] > 3.5, 1, 0)))
+    np.testing.assert_array_equal(loop.final, [[4.0], [np.nan]])
+    assert loop.fell_at.tolist() == [-1, 2] and loop.alive.tolist() == [True, False]
+    rates = np.array([np.full(12, 1.0), np.full(12, 1.4), np.full(12, np.nan)])
+    assert core.holds_speed(np.array([True, True, False]), rates, 1.1, 0.2).tolist() == [True, False, False]
+    z = core.unit_noise(2, 5, first=7)
+    assert z.shape == (2, 5) and np.array_equal(z[1], core.pert.TopNoise(1.0, 8).samples(5))
+    s = core.scan_thresholds({"a": (0.0, 1.0)}, _step_run({"a": [0.5]}, []), 11, 11)["a"]
+    assert s.threshold(0) == (pytest.approx(0.49), pytest.approx(0.5), "a=0.500000")
+    rep = core.Report()
+    rep.section("S", "", "note")
+    rep.findings(["one", "two"])
+    assert rep.text() == "## S\n\nnote\n\n## Findings\n\n* one\n* two\n\n"
 
 
 class _FakeSim:
@@ -139,16 +162,25 @@ def test_specs_share_the_base(module, field, off):
 
 
 def test_every_walker_has_metrics_on_the_one_scaffold():
-    """The registry names each walker's metrics (by body); all of them write through core's Report and Figures."""
+    """The registry names each walker's metrics (by body); all of them write through core's Report and Figures.
+
+    The metrics module is optional (docs/architecture.md): a registered walker without one is refused by name.
+    """
+    shipped = ("planar", "torso", "torso-vertical", "roll")
+    assert set(shipped) <= set(walkers.names())
     for name in walkers.names():
-        m = robustness.metrics_module(name)
+        try:
+            m = robustness.metrics_module(name)
+        except CliError as e:
+            assert name not in shipped and f"no metrics for the {name} walker" in str(e)
+            continue
         assert m.__name__.endswith("." + walkers.body_of(name))
         assert m.Report is core.Report and m.Figures is core.Figures and issubclass(m.Spec, core.SpecBase)
         for hook in ("evaluate_library", "format_report", "write_figures"):
             assert callable(getattr(m, hook))
         assert isinstance(m.REPORT_STEM, str)
     assert robustness.metrics_module("torso-vertical") is torso
-    assert {n: str(robustness.default_out(n)) for n in walkers.names()} == {
+    assert {n: str(robustness.default_out(n)) for n in shipped} == {
         "planar": "docs/robustness.md", "torso": "docs/robustness_torso.md",
         "torso-vertical": "docs/robustness_torso_vertical.md", "roll": "docs/robustness_roll.md"}
     assert torso.scan_thresholds is roll.scan_thresholds is core.scan_thresholds and planar.threshold is core.threshold

@@ -13,20 +13,25 @@ report shares is here:
   every candidate of every metric batched in one evaluation per stage;
 * :func:`run_on_simulator`: the closed loop on a 1 ms simulator (answer at
   each TOP, stop at a fall);
-* :class:`Report`: the markdown writer (the generated-by header, per-policy
-  tables, the 1 ms cross-check section) and the cell formats (:func:`ge`,
-  :func:`inward`, :func:`dash`, :func:`intervals`);
+* :class:`PolicyResult`: the base of a walker's per-policy metrics;
+* :class:`Report`: the markdown writer (the generated-by header, sections,
+  per-policy tables, findings, the 1 ms cross-check section), the cell
+  formats (:func:`ge`, :func:`inward`, :func:`dash`, :func:`intervals`,
+  :meth:`Threshold.cell`) and the findings' phrases (:func:`extreme`,
+  :func:`most_common`);
 * :class:`Figures`: matplotlib set-up and saving, and a per-speed line figure.
 """
 from __future__ import annotations
 
 import math
 from collections import defaultdict
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable, NamedTuple
 
 import numpy as np
+
+from walker_sim import perturbations as pert
 
 
 class SpecBase:
@@ -64,6 +69,11 @@ class Loop(NamedTuple):
     alive: np.ndarray    # (N,) bool, no fall
     reason: np.ndarray   # (N,) int8 fall code of the walker's REASONS (0 = none)
     fell_at: np.ndarray  # (N,) step index of the fall (-1 = none)
+
+    @property
+    def final(self) -> np.ndarray:
+        """(N, d) the last TOP states (nan where fell)."""
+        return self.states[:, -1]
 
 
 def closed_loop(x0, n_steps: int, step: Callable, dead=None) -> Loop:
@@ -106,6 +116,17 @@ def run_parts(parts: list, run: Callable, defaults: dict) -> list:
     return [type(r)(*(a[lo:hi] for a in r)) for lo, hi in zip(edges[:-1], edges[1:])]
 
 
+def unit_noise(seeds: int, n_steps: int, first: int = 0) -> np.ndarray:
+    """Unit-sigma TOP noise (``TopNoise(1, seed)``) of seeds ``first`` .. ``first + seeds - 1``, (seeds, n_steps)."""
+    return np.array([pert.TopNoise(1.0, s).samples(n_steps) for s in range(first, first + seeds)])
+
+
+def holds_speed(alive, rates, x_star, band: float) -> np.ndarray:
+    """No fall and the mean of the last 10 TOP rates of ``rates`` (N, steps + 1) within ``band`` (a fraction) of x*."""
+    with np.errstate(invalid="ignore"):
+        return alive & (np.abs(np.mean(rates[:, -10:], axis=1) - x_star) <= band * x_star)
+
+
 # --- threshold scans -------------------------------------------------------------
 
 class Scan(NamedTuple):
@@ -115,6 +136,24 @@ class Scan(NamedTuple):
     fail: np.ndarray     # first failing value (nan: nothing failed in the scan range)
     limit: list          # the evaluation's payload at ``value`` (what the run there did)
     failing: list        # the payload at ``fail`` (None where nothing failed)
+
+    def threshold(self, p: int) -> "Threshold":
+        """Row ``p`` as a :class:`Threshold` (fails by: the failing payload, ``beyond scan`` if nothing failed)."""
+        if math.isnan(self.fail[p]):
+            return Threshold(float(self.value[p]), None, "beyond scan")
+        return Threshold(float(self.value[p]), float(self.fail[p]), str(self.failing[p]))
+
+
+class Threshold(NamedTuple):
+    """One metric's threshold of one policy."""
+
+    value: float          # largest value with every scanned value up to it passing
+    fail: float | None    # first failing value (None: nothing failed in the scan range)
+    fails_by: str         # how it fails there: a fall reason, not_recovered, speed_off_band, beyond scan
+
+    def cell(self, fmt: str = ".3f") -> str:
+        """``>= value`` where nothing failed, else ``value; fails_by``."""
+        return f">= {self.value:{fmt}}" if self.fail is None else f"{self.value:{fmt}}; {self.fails_by}"
 
 
 def scan_thresholds(ranges: dict, run: Callable, scan: int, refine: int, rows: int = 1,
@@ -197,10 +236,19 @@ def intervals(grid, mask) -> list:
     return out
 
 
-def most_common(values) -> str:
-    """The most frequent of ``values`` (ties: the first in sorted order)."""
-    names, counts = np.unique(np.asarray(values), return_counts=True)
+def most_common(values, skip=None, none: str = "ok") -> str:
+    """The most frequent of ``values`` (ties: the first in sorted order); ``skip`` left out (none left: ``none``)."""
+    values = np.asarray(values)
+    values = values if skip is None else values[values != skip]
+    if not values.size:
+        return none
+    names, counts = np.unique(values, return_counts=True)
     return str(names[np.argmax(counts)])
+
+
+def bracket(thresholds: dict, factors=(0.97, 1.03)) -> list:
+    """[(key, value * factor)] just below and above each positive threshold {key: value} (the 1 ms re-runs)."""
+    return [(k, J * f) for k, J in thresholds.items() if J > 0 for f in factors]
 
 
 # --- the 1 ms simulator ----------------------------------------------------------
@@ -230,6 +278,15 @@ def run_on_simulator(sim, answer: Callable, n_steps: int, max_time: float, on_to
 
 # --- the report ------------------------------------------------------------------
 
+@dataclass
+class PolicyResult:
+    """The metrics of one policy (a walker's subclass adds its own): the columns every report starts with."""
+
+    v: float
+    forward_speed: float          # m/s at the equilibrium
+    sim_checks: list = field(default_factory=list, kw_only=True)   # (label, step map ok, simulator ok)
+
+
 def ge(value, scan_end, fmt: str = ".3f") -> str:
     """``>= value`` where the threshold is the end of its scan (nothing failed up to it)."""
     return f">= {value:{fmt}}" if abs(value - scan_end) < 1e-12 else f"{value:{fmt}}"
@@ -250,6 +307,16 @@ def ok_word(ok) -> str:
     return "ok" if ok else "fails"
 
 
+def extreme(rows, value: Callable, fn: Callable = min, fmt: str = ".3f", end: Callable | None = None,
+            unit: str = "") -> str:
+    """``value(r)`` at the row where it is least (``fn=max``: greatest), and that row's v: ``0.123 (v = 5)``.
+
+    ``>= `` in front where ``end(r)`` (nothing failed up to the end of the scan); ``unit`` after the value.
+    """
+    r = fn(rows, key=value)
+    return f"{'>= ' if end is not None and end(r) else ''}{value(r):{fmt}}{unit} (v = {r.v:g})"
+
+
 class Report:
     """A markdown report being written: lines, per-policy tables and the 1 ms cross-check section."""
 
@@ -262,6 +329,15 @@ class Report:
     @staticmethod
     def generated(command: str, seconds: float) -> str:
         return f"Generated by `{command}` in {seconds:.0f} s"
+
+    def section(self, title: str, *notes: str):
+        """``## title``, then each non-empty note as a paragraph."""
+        self.add(f"## {title}", "", *(line for note in notes if note for line in (note, "")))
+
+    def findings(self, lines):
+        """The ``## Findings`` section: one bullet per line."""
+        self.section("Findings")
+        self.add(*(f"* {s}" for s in lines), "")
 
     def table(self, header: str, align: str, rows):
         """``| header |`` then the ``align`` row, one line per row of cells (strings) and a blank line."""

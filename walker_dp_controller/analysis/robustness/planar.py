@@ -43,15 +43,15 @@ and must give the same outcome.  Everything is seeded and deterministic.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from walker_sim import perturbations as pert
 from walker_sim.models.planar import PlanarParams
 from ...control_laws import CONTROLLER_TYPES, LawFactory
-from .core import Figures, Report, SpecBase, closed_loop, ge, intervals, most_common, run_on_simulator, \
-    threshold
+from .core import Figures, PolicyResult, Report, SpecBase, bracket, closed_loop, ge, holds_speed, intervals, \
+    most_common, run_on_simulator, threshold, unit_noise
 
 P = PlanarParams()
 CONTROLLERS = CONTROLLER_TYPES    # the control laws compared (the other walkers: the DP tables only)
@@ -176,11 +176,9 @@ def step_push_limit(law, x_star: float, direction: int, spec: RobustnessSpec = R
     return threshold(ok, 0.0, spec.push_max, spec.scan, spec.refine)[0]
 
 
-def _seeded(kind: str, seeds: int, n_steps: int) -> np.ndarray:
-    """Unit-amplitude terrain height changes or unit-sigma noise, (seeds, n_steps)."""
-    if kind == "terrain":
-        return np.array([pert.Terrain.random(1.0, s).height_changes(n_steps) for s in range(seeds)])
-    return np.array([pert.TopNoise(1.0, s).samples(n_steps) for s in range(seeds)])
+def _terrain(seeds: int, n_steps: int) -> np.ndarray:
+    """Unit-amplitude terrain height changes of seeds 0 .. seeds - 1, (seeds, n_steps)."""
+    return np.array([pert.Terrain.random(1.0, s).height_changes(n_steps) for s in range(seeds)])
 
 
 def _all_seeds_ok(law, x_star, values, base, n_steps, params, key):
@@ -194,7 +192,7 @@ def _all_seeds_ok(law, x_star, values, base, n_steps, params, key):
 
 def max_terrain(law, x_star, spec: RobustnessSpec = RobustnessSpec(), params: PlanarParams = P):
     """Largest random-terrain amplitude (m) walked on every seed; and the fall beyond it."""
-    base = _seeded("terrain", spec.seeds, spec.terrain_steps)
+    base = _terrain(spec.seeds, spec.terrain_steps)
 
     def ok(a):
         return _all_seeds_ok(law, x_star, a, base, spec.terrain_steps, params, "height_changes")[0]
@@ -210,7 +208,7 @@ def max_terrain(law, x_star, spec: RobustnessSpec = RobustnessSpec(), params: Pl
 
 def max_noise(law, x_star, spec: RobustnessSpec = RobustnessSpec(), params: PlanarParams = P):
     """Largest TOP-noise sigma (rad/s) walked on every seed, and the RMS TOP-rate error at spec.noise_rms_sigma."""
-    base = _seeded("noise", spec.seeds, spec.noise_steps)
+    base = unit_noise(spec.seeds, spec.noise_steps)
 
     def ok(s):
         return _all_seeds_ok(law, x_star, s, base, spec.noise_steps, params, "noise")[0]
@@ -234,9 +232,7 @@ def mismatch_range(law, x_star, which: str, spec: RobustnessSpec = RobustnessSpe
     def ok(scale):
         r = rollout(law, np.full(scale.size, x_star), spec.mismatch_steps, params,
                     **{key: scale * nominal[key]}, record=True)
-        with np.errstate(invalid="ignore"):
-            held = np.abs(np.mean(r.trajectory[:, -10:], axis=1) - x_star) <= spec.speed_band * x_star
-        return r.alive & held
+        return holds_speed(r.alive, r.trajectory, x_star, spec.speed_band)
 
     rng = {"mass": spec.mass_range, "leg_length": spec.leg_range, "torque": (0.0, 1.0)}[which]
     lo = threshold(ok, 1.0, rng[0], spec.scan, spec.refine)[0]
@@ -272,34 +268,26 @@ def _sim_checks(law, x_star, push_fwd, push_back, terrain_a, spec, params):
     Returns a list of (scenario, vectorised outcome, simulator outcome).
     """
     out = []
-    for sgn, J in ((1, push_fwd), (-1, push_back)):
-        for f in (0.97, 1.03):
-            j = sgn * J * f
-            if J <= 0:
-                continue
-            pz = pert.Perturbations(0, pushes=(pert.Push(j, at_phase=spec.push_phase),))
-            rates, why = simulate(law, pz, x_star, spec.push_steps, params)
-            sim_ok = not why and abs(rates[-1] - x_star) <= spec.tol
-            r = rollout(law, [x_star], spec.push_steps, params, push=j, push_phase=spec.push_phase)
-            vec_ok = bool(r.alive[0] and abs(r.final[0] - x_star) <= spec.tol)
-            out.append((f"push {j:+.3f} N s", vec_ok, sim_ok))
-    if terrain_a > 0:
-        for f in (0.97, 1.03):
-            a = terrain_a * f
-            pz = pert.Perturbations.from_seed(0, terrain_amplitude=a)
-            rates, why = simulate(law, pz, x_star, spec.terrain_steps, params)
-            dh = a * _seeded("terrain", 1, spec.terrain_steps)
-            r = rollout(law, [x_star], spec.terrain_steps, params, height_changes=dh)
+    for sgn, a in bracket({1: push_fwd, -1: push_back, 0: terrain_a}):
+        if sgn == 0:
+            rates, why = simulate(law, pert.Perturbations.from_seed(0, terrain_amplitude=a), x_star,
+                                  spec.terrain_steps, params)
+            r = rollout(law, [x_star], spec.terrain_steps, params, height_changes=a * _terrain(1, spec.terrain_steps))
             out.append((f"terrain {a:.4f} m seed 0", bool(r.alive[0]), not why))
+            continue
+        j = sgn * a
+        pz = pert.Perturbations(0, pushes=(pert.Push(j, at_phase=spec.push_phase),))
+        rates, why = simulate(law, pz, x_star, spec.push_steps, params)
+        sim_ok = not why and abs(rates[-1] - x_star) <= spec.tol
+        r = rollout(law, [x_star], spec.push_steps, params, push=j, push_phase=spec.push_phase)
+        out.append((f"push {j:+.3f} N s", bool(r.alive[0] and abs(r.final[0] - x_star) <= spec.tol), sim_ok))
     return out
 
 
 # --- the report ----------------------------------------------------------------
 
 @dataclass
-class PolicyRobustness:
-    v: float
-    forward_speed: float
+class PolicyRobustness(PolicyResult):
     x_star: float
     step_angle: float
     clearance: float            # m, swing-foot height at TOP at the equilibrium: l (1 - cos phi*)
@@ -319,7 +307,6 @@ class PolicyRobustness:
     torque_limit: float
     noise: float
     noise_rms: float
-    sim_checks: list = field(default_factory=list)
 
 
 def evaluate_law(law, spec: RobustnessSpec = RobustnessSpec(), params: PlanarParams = P) -> PolicyRobustness:
@@ -380,11 +367,8 @@ def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: 
     add("Controllers: " + ", ".join(names[k] for k in kinds) + " (`walker_dp_controller/control_laws.py`, "
         "`linear_laws.py`). Each row is one policy (one speed), started at its own equilibrium TOP pitch "
         "rate x*.", "")
-    add("## Findings", "")
-    for line in findings(results, spec):
-        add(f"* {line}")
-    add("")
-    add("## Protocol", "")
+    rep.findings(findings(results, spec))
+    rep.section("Protocol")
     add(f"* Tolerance: within {spec.tol} rad/s of x*.")
     add(f"* Basin: {spec.basin_points} initial TOP rates over [0, 3] rad/s; converged = no fall and within "
         f"tolerance after {spec.basin_steps} steps.")
@@ -410,13 +394,12 @@ def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: 
         + ("; the push and terrain thresholds are re-run on the 1 ms simulator (last section)." if spec.sim_check
            else "."), "")
 
-    def table(title, header, cell, note=None):
-        add(f"## {title}", "")
-        if note:
-            add(note, "")
-        rep.policy_table(first, ["x* (rad/s)"] + [f"{k}{header}" for k in kinds],
-                         lambda i, row: [f"{row.x_star:.3f}"] + [cell(results[k][i]) for k in kinds],
-                         "---:|" + "---|" * len(kinds))
+    def table(title, header, cell, *notes, lead=(("x* (rad/s)", lambda r: f"{r.x_star:.3f}"),)):
+        """A section of one row per policy: the ``lead`` columns, then ``cell`` of each controller."""
+        rep.section(title, *notes)
+        rep.policy_table(first, [c for c, _ in lead] + [f"{k}{header}" for k in kinds],
+                         lambda i, row: [f(row) for _, f in lead] + [cell(results[k][i]) for k in kinds],
+                         "---:|" * len(lead) + "---|" * len(kinds))
 
     def pushes(r):
         return f"{ge(r.push_forward, spec.push_max)} / {ge(r.push_backward, spec.push_max)}"
@@ -425,31 +408,25 @@ def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: 
           lambda r: f"{r.basin_fraction:.2f}; "
                     + (", ".join(f"{a:.2f}-{b:.2f}" for a, b in r.basin_intervals) or "none"),
           f"![basin](figures/{stem}_basin.png)")
-    add("## Largest push recovered", "")
-    add("Beyond the limit the first failing push falls as: forward mostly "
-        + _most(results, "push_forward_fails_by") + " (the next TOP rate would exceed 3 rad/s: the foot "
-        "lifts off), backward mostly " + _most(results, "push_backward_fails_by") + ". The column *pushed-step "
-        "limit* is the largest push that the pushed step itself survives with the equilibrium action "
-        "(`step_push_limit`): no controller acts inside the pushed step, so no law with that action can "
-        "do better; a law reaching it recovers everything the physics allows.", "")
-    add(f"![push](figures/{stem}_push.png)", "")
-    rep.policy_table(first, ["x* (rad/s)", "pushed-step limit fwd / back (N s)"]
-                     + [f"{k} fwd / back (N s)" for k in kinds],
-                     lambda i, row: [f"{row.x_star:.3f}", f"{ge(row.step_limit_forward, spec.push_max)} / "
-                                     f"{ge(row.step_limit_backward, spec.push_max)}"]
-                     + [pushes(results[k][i]) for k in kinds], "---:|---:|" + "---|" * len(kinds))
-    add_clear = ("*Clearance* `l (1 - cos phi*)` is the swing foot's height at TOP at the equilibrium "
-                 "step angle: a step up higher than the clearance of the step taken trips the walker, a step "
-                 "down deeper misses the foothold (see `docs/planar_model.md`). *Energy climb* "
-                 "`l^2 x*^2 / (2 g)` is the rise the TOP kinetic energy pays for (the ankle adds work on top): "
-                 "the falls are `no_top` (a step up the walker cannot get over) long before the clearance.")
-    add("## Terrain amplitude walked for %d steps" % spec.terrain_steps, "")
-    add(add_clear, "")
-    add(f"![terrain](figures/{stem}_terrain.png)", "")
-    rep.policy_table(first, ["clearance (mm)", "energy climb (mm)"] + [f"{k} (mm; fails by)" for k in kinds],
-                     lambda i, row: [f"{row.clearance * 1000:.1f}", f"{row.energy_climb * 1000:.1f}"]
-                     + [f"{results[k][i].terrain * 1000:.1f}; {results[k][i].terrain_fails_by}" for k in kinds],
-                     "---:|---:|" + "---|" * len(kinds))
+    table("Largest push recovered", " fwd / back (N s)", pushes,
+          "Beyond the limit the first failing push falls as: forward mostly "
+          + _most(results, "push_forward_fails_by") + " (the next TOP rate would exceed 3 rad/s: the foot "
+          "lifts off), backward mostly " + _most(results, "push_backward_fails_by") + ". The column *pushed-step "
+          "limit* is the largest push that the pushed step itself survives with the equilibrium action "
+          "(`step_push_limit`): no controller acts inside the pushed step, so no law with that action can "
+          "do better; a law reaching it recovers everything the physics allows.", f"![push](figures/{stem}_push.png)",
+          lead=(("x* (rad/s)", lambda r: f"{r.x_star:.3f}"), ("pushed-step limit fwd / back (N s)", lambda r:
+                f"{ge(r.step_limit_forward, spec.push_max)} / {ge(r.step_limit_backward, spec.push_max)}")))
+    table(f"Terrain amplitude walked for {spec.terrain_steps} steps", " (mm; fails by)",
+          lambda r: f"{r.terrain * 1000:.1f}; {r.terrain_fails_by}",
+          "*Clearance* `l (1 - cos phi*)` is the swing foot's height at TOP at the equilibrium "
+          "step angle: a step up higher than the clearance of the step taken trips the walker, a step "
+          "down deeper misses the foothold (see `docs/planar_model.md`). *Energy climb* "
+          "`l^2 x*^2 / (2 g)` is the rise the TOP kinetic energy pays for (the ankle adds work on top): "
+          "the falls are `no_top` (a step up the walker cannot get over) long before the clearance.",
+          f"![terrain](figures/{stem}_terrain.png)",
+          lead=(("clearance (mm)", lambda r: f"{r.clearance * 1000:.1f}"),
+                ("energy climb (mm)", lambda r: f"{r.energy_climb * 1000:.1f}")))
     table("Model mismatch tolerated", " mass x / leg length x / torque limit x",
           lambda r: (f"{r.mass[0]:.2f}-{r.mass[1]:.2f} / {r.leg_length[0]:.2f}-{r.leg_length[1]:.2f} / "
                      f">= {r.torque_limit:.2f}"),
@@ -463,7 +440,7 @@ def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: 
           f"all steps and seeds at sigma = {spec.noise_rms_sigma} rad/s; *falls* where some seed falls at "
           "that sigma.\n\n"
           f"![noise](figures/{stem}_noise.png)")
-    add("## Summary (over all speeds)", "")
+    rep.section("Summary (over all speeds)")
     rep.table("controller | basin fraction mean / min | push fwd min (N s) | push back min (N s) | "
               "terrain min (mm) | mass range (intersection) | noise sigma min (rad/s)",
               "|---|---|---:|---:|---:|---|---:|",
