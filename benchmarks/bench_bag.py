@@ -3,7 +3,9 @@
 Each round runs one child process per writer (the revisions alternating) that
 writes ``--messages`` JointState messages of 116 B (two topics, the recorder's
 way: ``write_many`` in batches of ``--batch``, and one ``write`` per message)
-into a fresh bag and reports the CPU time per message.  It also times
+into a fresh bag and reports the CPU time per message, and the memory the
+writer keeps per finished chunk for the summary (tracemalloc, four topics
+per chunk, about what a walker's chunk holds).  It also times
 ``mcap.writer.Writer.add_message`` alone into memory: the library's floor,
 whatever code sits around it.  An older revision's ``walker_sim/bag`` is
 taken with ``git archive REV`` into a temporary folder (the tree is not
@@ -41,7 +43,7 @@ def payloads() -> list:
 
 def child(n: int, batch: int, workdir: Path) -> dict:
     """Runs in the child process, with the tree to measure first on sys.path."""
-    from walker_sim.bag import BagWriter
+    from walker_sim.bag import BagWriter, read_bag
     data = payloads()
     out = {}
     for mode in ("write_many", "write"):
@@ -69,6 +71,19 @@ def child(n: int, batch: int, workdir: Path) -> dict:
     for d, log, pub, seq in rows:
         add(cid, log, d, pub, seq)
     out["add_message alone"] = (time.process_time() - t) / n * 1e6
+    # what the writer keeps per finished chunk for the summary (four topics in each chunk)
+    import tracemalloc
+    with BagWriter(workdir / "memory", chunk_size=4096) as w:
+        ids = [w.add_topic(f"/t{k}", "sensor_msgs/msg/JointState") for k in range(4)]
+        rows = [(ids[i % 4], data[i % 1000], T0 + i * 1000) for i in range(27_000)]
+        tracemalloc.start()
+        before = tracemalloc.get_traced_memory()[0]
+        for cid, d, log in rows:
+            w.write(cid, d, log)
+        w.flush()
+        grown = tracemalloc.get_traced_memory()[0] - before
+        tracemalloc.stop()
+        out["bytes per chunk"] = grown / read_bag(w.mcap_path)[1].chunks
     return out
 
 
@@ -115,9 +130,10 @@ def main(argv=None) -> int:
           f"load {os.getloadavg()[0]:.1f}; {args.messages} JointState messages, CPU us per "
           f"message, best of {args.rounds}")
     print(f"{'writer':12s} {'write_many/' + str(args.batch):>14s} {'write':>8s} "
-          f"{'add_message alone':>18s}")
+          f"{'add_message alone':>18s} {'kept per chunk':>15s}")
     for name, b in best.items():
-        print(f"{name:12s} {b['write_many']:14.2f} {b['write']:8.2f} {b['add_message alone']:18.2f}")
+        print(f"{name:12s} {b['write_many']:14.2f} {b['write']:8.2f} {b['add_message alone']:18.2f}"
+              f" {b['bytes per chunk']:13.0f} B")
     return 0
 
 

@@ -11,7 +11,8 @@ At the end it prints
   messages in the bag, counted by scanning every record of the MCAP file with
   the ``mcap`` reader (independent of the recorder's own summary);
 * resident memory (VmRSS) of each node, sampled every minute: start, end,
-  and the largest step between samples;
+  the largest step between samples, the growth per minute after the first
+  minute and the samples;
 * the sim time walked, TOPs and speed commands.
 
 Usage: ``python benchmarks/bench_soak.py [--minutes 30] [--max-factor 3] [--seed 1]``
@@ -153,8 +154,12 @@ def main(argv=None) -> int:
     for k, series in rss.items():
         if series:
             steps = [b - a for a, b in zip(series, series[1:])]
+            # growth per minute after the first minute (start-up), the last sample at the end
+            rate = (series[-1] - series[1]) / (len(series) - 2) if len(series) > 2 else 0.0
             print(f"RSS {k:22s} start {series[0]:7.1f} MiB, end {series[-1]:7.1f} MiB, "
-                  f"largest 1-min step {max(steps, default=0.0):+.1f} MiB ({len(series)} samples)")
+                  f"largest 1-min step {max(steps, default=0.0):+.1f} MiB, "
+                  f"{rate:+.2f} MiB/min after the first minute ({len(series)} samples: "
+                  + " ".join(f"{v:.1f}" for v in series) + ")")
     return 0
 
 

@@ -209,27 +209,23 @@ def plot_bag(bag_dir, out_png, namespace: str = "") -> dict:
     a2.set_ylabel("command")
     a2.grid(alpha=0.3)
     axes = (a1, a2)
-    if has_torso:
+    if has_torso or has_roll:   # third panel: the extra coordinate at each TOP and its command
         axes = (a1, a2, a3)
-        tt = [(t[1], v) for t, v in zip(tops, top_torso) if v is not None]
-        a3.plot([x[0] for x in tt], [x[1] for x in tt], "g-", marker=".", label="torso angle at TOP (rad)")
-        ct = [(c[1], v) for c, v in zip(cmds, cmd_torso) if v is not None]
-        if ct:
-            a3.step([x[0] for x in ct], [x[1] for x in ct], "k--", where="post",
-                    label="torso target (rad)")
-        a3.set_ylabel("torso (rad)")
-        a3.grid(alpha=0.3)
-    if has_roll:
-        axes = (a1, a2, a3)
-        tr = [(t[1], r, rr) for t, (r, rr) in zip(tops, top_roll) if r is not None]
-        a3.plot([x[0] for x in tr], [x[1] for x in tr], "g-", marker=".", label="roll at TOP (rad)")
-        a3.plot([x[0] for x in tr], [x[2] for x in tr], "m-", marker=".",
-                label="roll rate at TOP (rad/s)")
-        cr = [(c[1], v) for c, v in zip(cmds, cmd_roll) if v is not None]
-        if cr:
-            a3.step([x[0] for x in cr], [x[1] for x in cr], "k--", where="post",
-                    label="lateral placement step_roll (rad)")
-        a3.set_ylabel("roll")
+        if has_torso:
+            at_top = [("torso angle at TOP (rad)", "g-",
+                       [(t[1], v) for t, v in zip(tops, top_torso) if v is not None])]
+            command, label, ylabel = cmd_torso, "torso target (rad)", "torso (rad)"
+        else:
+            tr = [(t[1], r, rr) for t, (r, rr) in zip(tops, top_roll) if r is not None]
+            at_top = [("roll at TOP (rad)", "g-", [(x[0], x[1]) for x in tr]),
+                      ("roll rate at TOP (rad/s)", "m-", [(x[0], x[2]) for x in tr])]
+            command, label, ylabel = cmd_roll, "lateral placement step_roll (rad)", "roll"
+        for name, style, pts in at_top:
+            a3.plot([x[0] for x in pts], [x[1] for x in pts], style, marker=".", label=name)
+        cp = [(c[1], v) for c, v in zip(cmds, command) if v is not None]
+        if cp:
+            a3.step([x[0] for x in cp], [x[1] for x in cp], "k--", where="post", label=label)
+        a3.set_ylabel(ylabel)
         a3.grid(alpha=0.3)
     axes[-1].set_xlabel("sim time (s)")
     for dmg in report.damage:   # shade what the damaged chunks covered
