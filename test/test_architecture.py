@@ -144,7 +144,7 @@ def test_every_registered_walker_has_its_model_and_problem_modules():
     for w in walkers.WALKERS.values():
         assert w.model in MODULES and w.problem in MODULES, w.name
         assert w.body in walkers.bodies()
-    assert walkers.names() == ("planar", "torso", "torso-vertical", "roll")
+    assert walkers.names() == ("planar", "torso", "torso-vertical", "roll", "leg_mass")
 
 
 def _top_level_names(path) -> set:

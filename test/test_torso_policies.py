@@ -107,7 +107,7 @@ def test_stepmap_json_contract():
 
 
 def test_models_are_listed_once():
-    assert walkers.names() == ("planar", "torso", "torso-vertical", "roll")
+    assert walkers.names() == ("planar", "torso", "torso-vertical", "roll", "leg_mass")
     assert tp.VARIANTS == ("torso", "torso-vertical")
     assert {module_of(m) for m in tp.VARIANTS} == {tp}
 
