@@ -69,7 +69,11 @@ def _module(args):
 
 
 def _analysis(args):
-    return importlib.import_module(_module(args).ANALYSIS)
+    name = _module(args).ANALYSIS
+    if name is None:
+        raise CliError(f"walker_dp {args.command} has no figures for --model {args.model} yet; "
+                       f"see docs/ for its model page and its benchmark's --figure")
+    return importlib.import_module(name)
 
 
 def cmd_solve(args):

@@ -49,7 +49,7 @@ name                         meaning
 model)``
 ``CLOSED_LOOP``              optional: the hooks of the offline closed loop
                              (:class:`walker_dp_controller.closed_loop.Loop`)
-``ANALYSIS``                 dotted path of the figures/claims module
+``ANALYSIS``                 dotted path of the figures/claims module (None: none yet)
                              (``plot(args)``, optionally ``claims(args)``)
 ``grid_from_args(args)``     optional: a grid spec from ``walker_dp solve``'s
                              grid options

@@ -44,7 +44,7 @@ MODEL = "leg_mass"
 STATE_NAMES = walkers.get(MODEL).state_names      # the step-map contract, from the registry
 ACTION_NAMES = walkers.get(MODEL).action_names
 VELOCITIES = tuple(PAPER_VELOCITIES)
-ANALYSIS = "walker_dp_controller.analysis.leg_mass"
+ANALYSIS = None    # no plot/claims figures yet: docs/leg_mass_model.md and its benchmark draw them
 
 
 @dataclass(frozen=True)
