@@ -187,15 +187,17 @@ def stop_process(popen, timeout: float = 10.0, on_timeout=None) -> int:
 
 
 class Child:
-    """A child process in its own session (a terminal's Ctrl-C reaches only the demo,
-    which stops the children in order), its output in a log file."""
+    """The package's executable ``name`` run with ``args`` as a child process in its own session
+    (a terminal's Ctrl-C reaches only the demo, which stops the children in order), its output
+    in a log file."""
 
-    def __init__(self, name: str, argv: list, env: dict, log_dir: Path):
+    def __init__(self, name: str, args: list, env: dict, log_dir: Path):
         self.name = name
         self.log_path = log_dir / f"{name}.log"
+        argv = [find_executable(name), *map(str, args)]
         self._log = open(self.log_path, "wb")
-        self.popen = subprocess.Popen([str(a) for a in argv], env=env, stdout=self._log,
-                                      stderr=subprocess.STDOUT, start_new_session=True)
+        self.popen = subprocess.Popen(argv, env=env, stdout=self._log, stderr=subprocess.STDOUT,
+                                      start_new_session=True)
 
     def alive(self) -> bool:
         return self.popen.poll() is None
@@ -410,9 +412,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lockstep: the sim runs as fast as the controller answers (capped by "
                         "--max-factor) instead of in real time (default: real time, about 30 s)")
     p.add_argument("--model", default="planar", choices=walkers.names(),
-                   help="policy set: planar, torso (torso used), torso-vertical (torso held "
-                        "vertical; both run walker_sim model:=torso) or roll (3D, with roll; the "
-                        "walk starts with a roll perturbation) (default planar)")
+                   help="policy set (default planar): " + "; ".join(
+                       f"{w.name}: {w.summary}, on walker_sim model:={w.body}" for w in walkers.WALKERS.values()))
     p.add_argument("--schedule", default=",".join(f"{v:g}" for v in PAPER_SCHEDULE),
                    help="comma-separated design velocities v (m/s) of the policies to switch "
                         "through (default: the paper's 2.5,1,5,0.75,10,2.5)")
@@ -487,9 +488,7 @@ def walk(args, segments, leg_length: float, env: dict, bag_dir: Path, log_dir: P
         ros = ["--ros-args", "-p", f"model:={args.model}"]
         watchers = 2 if record else 1    # the recorder and this node
         if record:
-            children["walker_record"] = Child(
-                "walker_record", [find_executable("walker_record"), "--output", bag_dir],
-                env, log_dir)
+            children["walker_record"] = Child("walker_record", ["--output", bag_dir], env, log_dir)
         # The sim publishes nothing until the recorder subscribes to all its topics, and
         # the controller nothing until the recorder and this node subscribe to its own;
         # both wait for the first messages to be acknowledged.  The walk starts with the
@@ -497,13 +496,10 @@ def walk(args, segments, leg_length: float, env: dict, bag_dir: Path, log_dir: P
         pace = ["-p", "real_time_factor:=0.0", "-p", f"lockstep_max_factor:={args.max_factor!r}"] \
             if args.fast else ["-p", "real_time_factor:=1.0"]
         children["walker_sim"] = Child(
-            "walker_sim", [find_executable("walker_sim"), *ros_sim, *pace,
-                           "-p", f"wait_for_subscribers:={1 if record else 0}"], env, log_dir)
+            "walker_sim", [*ros_sim, *pace, "-p", f"wait_for_subscribers:={int(record)}"], env, log_dir)
         children["walker_dp_controller"] = Child(
-            "walker_dp_controller", [find_executable("walker_dp_controller"), *ros,
-                                     "-p", f"initial_speed:={segments[0].speed!r}",
-                                     "-p", f"wait_for_subscribers:={watchers}"],
-            env, log_dir)
+            "walker_dp_controller", [*ros, "-p", f"initial_speed:={segments[0].speed!r}",
+                                     "-p", f"wait_for_subscribers:={watchers}"], env, log_dir)
         run.spin_until(lambda: run.cmd_vel.get_subscription_count() >= watchers, 60,
                        "the controller and recorder to subscribe to cmd_vel",
                        list(children.values()))
