@@ -136,9 +136,7 @@ def fig_fronts(spec, cells, path):
     for ax, (i, j) in zip(axes, [(0, 2), (0, 1), (1, 2)]):
         ki, li, _ = OBJECTIVES[i]
         kj, lj, _ = OBJECTIVES[j]
-        x = np.array([c[ki] for c in ok])
-        y = np.array([c[kj] for c in ok])
-        sc = ax.scatter(x, y, c=cnorm, cmap="viridis", s=36, zorder=2)
+        sc = ax.scatter([c[ki] for c in ok], [c[kj] for c in ok], c=cnorm, cmap="viridis", s=36, zorder=2)
         # the front of this pair of objectives alone (at the paper's model parameters), dashed
         two = sorted((c for c in base if not any(dominates(o, c, (OBJECTIVES[i], OBJECTIVES[j])) for o in base)),
                      key=lambda c: c[ki])
@@ -216,14 +214,12 @@ def fig_maps(spec, cells, path):
                     grid[at], unsettled[at] = c[k], c["unsettled_segments"] > 0
             im = ax.imshow(grid, origin="lower", aspect="auto", cmap="magma" if k == "falls" else "viridis",
                            vmin=vmin, vmax=vmax)
-            for i in range(len(ys)):
-                for j in range(len(xs)):
-                    val = grid[i, j]
-                    txt = f"{val:.3g}" if math.isfinite(val) else "-"
-                    if k == "settle_steps_penalised" and unsettled[i, j]:
-                        txt += "+"
-                    light = math.isfinite(val) and (val - vmin) > 0.65 * (vmax - vmin)
-                    ax.text(j, i, txt, ha="center", va="center", fontsize=6.5, color="k" if light else "w")
+            for (i, j), val in np.ndenumerate(grid):
+                txt = f"{val:.3g}" if math.isfinite(val) else "-"
+                if k == "settle_steps_penalised" and unsettled[i, j]:
+                    txt += "+"
+                light = math.isfinite(val) and (val - vmin) > 0.65 * (vmax - vmin)
+                ax.text(j, i, txt, ha="center", va="center", fontsize=6.5, color="k" if light else "w")
             for c in sl:
                 if c["cell_id"] in paper and (not kr or c[kr] == rv):
                     ax.add_patch(plt.Rectangle((xs.index(c[kx]) - 0.5, (ys.index(c[ky]) if ky else 0) - 0.5),
