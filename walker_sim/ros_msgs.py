@@ -21,7 +21,8 @@ from . import walkers
 
 #: ``hip_state`` entries, in this order: position / velocity / effort
 #: stance_pitch: rad / rad/s / applied ankle torque N m;
-#: hip_pitch: swing leg relative to stance, rad / rad/s / 0;
+#: hip_pitch: swing leg relative to stance, rad / rad/s / the hip torque between the legs N m
+#: (the hip servo of a walker with leg mass; 0 for massless legs);
 #: hip_x: forward hip position m / m/s / 0;  hip_z: hip height m / m/s / 0.
 #: The walker with a torso adds torso_pitch: torso angle from vertical rad
 #: (+ leaning forward) / rad/s / the torso servo's hip torque on the torso N m.
@@ -31,7 +32,8 @@ from . import walkers
 #: ``top`` entries: stance_pitch (position 0, velocity = TOP pitch rate rad/s),
 #: step_index (position = step index since start or reset); the walker with a
 #: torso adds torso_pitch (position = torso angle at TOP rad, velocity = its rate rad/s),
-#: the walker with roll stance_roll (position = roll at TOP rad, velocity = roll rate rad/s).
+#: the walker with roll stance_roll (position = roll at TOP rad, velocity = roll rate rad/s),
+#: the walker with leg mass hip_pitch (position = swing leg's hip angle at TOP rad, velocity = its rate rad/s).
 #: Each body's entries are its registry line's (:class:`walker_sim.walkers.RosFields`).
 HIP_STATE_JOINTS = walkers.ros_fields("planar").hip_joints
 TOP_JOINTS = walkers.ros_fields("planar").top_joints
@@ -135,7 +137,7 @@ def hip_state_values(hip, ankle_torque: float) -> tuple:
     """
     pos = [hip.stance_pitch, hip.hip_pitch, hip.hip_x, hip.hip_z]
     vel = [hip.stance_pitch_rate, hip.hip_pitch_rate, hip.hip_vx, hip.hip_vz]
-    eff = [ankle_torque, 0.0, 0.0, 0.0]
+    eff = [ankle_torque, hip.hip_pitch_effort, 0.0, 0.0]
     if hasattr(hip, "torso_pitch"):
         pos.append(hip.torso_pitch)
         vel.append(hip.torso_pitch_rate)
@@ -152,7 +154,8 @@ def top_values(step: int, pitch_rate: float, extra=None, names=TOP_JOINTS) -> tu
 
     ``extra``: (angle rad, rate rad/s) at this TOP of the body's third entry
     ``names[2]`` (the torso angle for the walker with a torso, the roll for
-    the walker with roll); None for the planar walker.
+    the walker with roll, the swing leg for the walker with leg mass); None
+    for the planar walker.
     """
     pos, vel = [0.0, float(step)], [float(pitch_rate), 0.0]
     if extra is not None:
@@ -176,6 +179,8 @@ class TopEvent:
     torso_rate: float | None = None    # rad/s at TOP (walker with a torso), else None
     roll: float | None = None          # rad at TOP (walker with roll), else None
     roll_rate: float | None = None     # rad/s at TOP (walker with roll), else None
+    swing_angle: float | None = None   # rad, swing leg's hip angle at TOP (walker with leg mass), else None
+    swing_rate: float | None = None    # rad/s at TOP (walker with leg mass), else None
 
     def state(self, state_names) -> list:
         """The Poincare state a policy with ``state_names`` looks up; MessageError if absent."""
@@ -232,7 +237,8 @@ def _index(value, what: str) -> int:
 
 
 #: ``top`` entries beyond the pitch rate -> the TopEvent fields of their (position, velocity)
-_TOP_EXTRAS = {"torso_pitch": ("torso_angle", "torso_rate"), "stance_roll": ("roll", "roll_rate")}
+_TOP_EXTRAS = {"torso_pitch": ("torso_angle", "torso_rate"), "stance_roll": ("roll", "roll_rate"),
+               "hip_pitch": ("swing_angle", "swing_rate")}
 
 
 def parse_top(stamp_ns: int, names, position, velocity) -> TopEvent:

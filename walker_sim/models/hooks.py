@@ -35,6 +35,7 @@ class HipState:
     hip_vz: float              # m/s
     foot_x: float              # m, stance foot position
     foot_z: float = 0.0        # m, stance foot height above foothold 0 (terrain; 0 on flat ground)
+    hip_pitch_effort: float = 0.0  # N m, torque between the legs (a hip servo on legs with mass; 0 otherwise)
 
 
 class Touchdown(NamedTuple):

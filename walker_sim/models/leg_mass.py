@@ -525,7 +525,7 @@ class LegMassHooks(SimulatorHooks):
         th, al, om, ar = sim.y
         s, c = math.sin(th), math.cos(th)
         return HipState(th, om, al, ar, sim.foot_x + l * s, sim.foot_z + l * c, l * c * om, -l * s * om,
-                        sim.foot_x, sim.foot_z)
+                        sim.foot_x, sim.foot_z, hip_pitch_effort=self.hip_torque(sim))
 
 
 HOOKS = LegMassHooks
