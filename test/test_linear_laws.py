@@ -45,3 +45,60 @@ def test_saturation_limits_are_respected(lib):
 def test_unknown_law_is_refused(lib):
     with pytest.raises(ValueError, match="unknown linear law"):
         LinearLibrary(lib, "pid")
+
+
+@pytest.fixture(scope="module")
+def libs():
+    return {m: PolicyLibrary.load(default_policy_dir(m)) for m in ("torso", "torso-vertical", "roll")}
+
+
+@pytest.mark.parametrize("model", ["torso", "torso-vertical", "roll"])
+@pytest.mark.parametrize("make", [fit_gain_scheduled, lqr_law])
+def test_linear_laws_of_every_walker_keep_the_equilibrium_and_are_stable(libs, model, make):
+    """K is actions x states; the law acts like the table at the equilibrium; the closed loop of the
+    walker's own step map is contracting there and returns from a perturbed TOP state."""
+    from walker_dp_controller.problems import get_problem
+    prob = get_problem(model)
+    for v in (1.0, 5.0):
+        pol = libs[model].by_v(v)
+        law = make(pol, problem=prob)
+        x, u = prob.fixed_point(pol.equilibrium)
+        assert law.K.shape == (len(prob.action_names), len(prob.state_names))
+        assert law.action(*x) == pytest.approx(pol.action(*x), abs=1e-6)
+        assert law.action(*x) == pytest.approx(tuple(u), abs=1e-6)
+        if model == "torso-vertical":     # the held torso target
+            assert np.all(law.K[2] == 0.0) and law.action(*(x + 0.1))[2] == 0.0
+        h, n = 1e-4, len(x)
+        pts = np.array([x + h * e for e in np.eye(n)] + [x - h * e for e in np.eye(n)])
+        nxt, _, fell = prob.return_step(pts, np.array([law.action(*p) for p in pts]))
+        assert not fell.any()
+        J = ((nxt[:n] - nxt[n:]) / (2 * h)).T
+        assert np.max(np.abs(np.linalg.eigvals(J))) < 1.0, (v, J)
+        start = x + np.r_[0.05, np.full(n - 1, 0.02)]
+        xs, fell = _iterate(law, start, 25, prob)
+        assert not fell and abs(xs[-1] - x[0]) < 0.03, (v, xs[-5:])
+
+
+def test_roll_laws_place_the_foot_towards_the_fall(libs):
+    """The walker with roll: a roll (rate) to the right puts the swing foot to the right (dK > 0)."""
+    for make in (fit_gain_scheduled, lqr_law):
+        law = make(libs["roll"].by_v(2.5))
+        assert law.K[1, 1] > 0 and law.K[1, 2] > 0
+        assert np.all(np.abs(law.K[[0, 2], 1:]) < 1e-6)      # no pitch response to roll (mirror symmetry)
+
+
+@pytest.mark.parametrize("model", ["torso", "roll"])
+def test_compare_covers_every_walker_and_controller_type(libs, model):
+    """walker_dp compare's scenarios on a two-policy library of the walker (coarse basin, short runs)."""
+    from walker_dp_controller.analysis.compare import compare, format_comparison
+    sub = PolicyLibrary([libs[model].by_v(1.0), libs[model].by_v(2.5)])
+    out = compare(sub, schedule=(2.5, 1.0), basin_grid=np.array([0.3, 1.0, 2.5]), basin_steps=12,
+                  sse_steps=12)
+    assert list(out) == ["dp", "gain_scheduled", "lqr"]
+    dp = out["dp"]      # the tables walk the schedule from standing; a linear law may fall (reported)
+    assert not dp["fell"] and all(s is not None for s in dp["settle"]) and np.isfinite(dp["cost"]), dp
+    for kind, r in out.items():
+        assert r["fell"] == (not np.isfinite(r["cost"])) and len(r["settle"]) == 2
+        assert r["steady_state_error_max"] < 0.03, (kind, r)
+        assert 0 < r["basin_fraction_min"] <= r["basin_fraction_mean"] <= 1
+    assert format_comparison(out).count("\n") == 4

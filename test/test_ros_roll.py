@@ -1,7 +1,7 @@
 """The 3D walker with roll on the real nodes: walker_sim and walker_dp_controller, model:=roll.
 
 Separate processes over DDS, lockstep, watched from a probe node in this
-process (ROS_DOMAIN_IDs 86-87 belong to this file).  The roll policies look
+process (ROS_DOMAIN_IDs 86-87 and 43-45 belong to this file).  The roll policies look
 up (TOP pitch rate, roll, roll rate), so ``top`` must carry the roll state and
 each ``step_command`` the lateral foot placement in ``hip_roll``.
 """
@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import math
 
+import pytest
 from sensor_msgs.msg import JointState
 
 from ros_procs import deserialize_all, raw_stamp_ns, joint, stamp_ns
 from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_proc  # noqa: F401
+from test_ros_torso import LAW_CASES, check_law_walk, walk_with_law
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 from walker_sim import walkers
@@ -103,3 +105,18 @@ def test_demo_with_the_roll_walker(tmp_path):
                 placements.append(dict(zip(m.name, m.position))["hip_roll"])
     assert rolls[0] == -0.12 and abs(rolls[-1]) < 0.02
     assert placements[0] < 0.0            # the first foot goes to the left, where it falls
+
+
+@pytest.mark.parametrize("domain, case", [(43, LAW_CASES[0]), (44, LAW_CASES[1]), (45, LAW_CASES[2])])
+def test_roll_controller_types_and_speed_blend_across_processes(ros, tmp_path, domain, case):
+    """model:=roll from a roll of 0.05 rad with speed_mode blend, controller_type lqr and
+    gain_scheduled: the roll returns to 0, and the pitch settles on the law's equilibrium, at the
+    commanded speed (blend) or the policy's (linear laws), within 3 %."""
+    params, speed_of = case
+    speed = speed_of(ROLL)
+    law, body, measured, tops = walk_with_law(ros, tmp_path, domain, "roll", params, speed,
+                                              sim_params=("initial_roll:=0.05",))
+    check_law_walk(law, body, measured, speed, "blend" if "blend" in params[0] else "nearest")
+    rolls = [joint(t, "stance_roll") for t in tops]
+    assert rolls[0] == 0.05 and max(abs(r) for r in rolls) <= 0.25
+    assert all(abs(r) < 0.02 for r in rolls[-5:]), rolls

@@ -1,7 +1,7 @@
 """The walker with a torso on the real nodes: walker_sim and walker_dp_controller, model:=torso.
 
 Separate processes over DDS, lockstep, watched from a probe node in this
-process (ROS_DOMAIN_IDs 78-79 belong to this file).  The torso policies look
+process (ROS_DOMAIN_IDs 78-79 and 40-42 belong to this file).  The torso policies look
 up (TOP pitch rate, TOP torso angle), so the test also checks that ``top``
 carries the torso angle, that ``hip_state`` carries the torso entry every
 millisecond, and that each ``step_command`` carries the policy's torso target.
@@ -11,6 +11,8 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
+import pytest
 from sensor_msgs.msg import JointState
 
 from ros_procs import deserialize_all, raw_stamp_ns, Proc, exe, joint, ros_env, stamp_ns
@@ -129,11 +131,87 @@ def test_torso_held_vertical_commands_a_vertical_torso(ros, tmp_path):
             assert sim.stop() == 0 and ctl.stop() == 0
     assert w.cmds and all(joint(c, "torso_pitch") == 0.0 for c in w.cmds)
     assert all(abs(joint(t, "torso_pitch")) < 0.01 for t in w.tops)
-    # a planar-only option with a torso model: refused at start with the reason
+    # the blend with a linear law: refused at start with the reason, for this walker too
     with Proc([exe("walker_dp_controller"), "--ros-args", "-p", "model:=torso", "-p",
-               "controller_type:=lqr"], ros_env(79, tmp_path), tmp_path / "lqr.log") as bad:
+               "controller_type:=lqr", "-p", "speed_mode:=blend"], ros_env(79, tmp_path),
+              tmp_path / "lqr.log") as bad:
         assert bad.wait_exit(30) == 1
-    assert "cannot start" in bad.output() and "planar walker only" in bad.output()
+    assert "cannot start" in bad.output() and "only available with controller_type 'dp'" in bad.output()
+
+
+#: The controller types and the speed blend on every walker: (parameters, commanded speed of a library).
+LAW_CASES = [
+    (("speed_mode:=blend",), lambda lib: 0.5 * (lib.by_v(2.5).equilibrium["forward_speed"]
+                                                + lib.by_v(3.0).equilibrium["forward_speed"])),
+    (("controller_type:=lqr",), lambda lib: lib.by_v(2.5).equilibrium["forward_speed"]),
+    (("controller_type:=gain_scheduled",), lambda lib: lib.by_v(2.5).equilibrium["forward_speed"]),
+]
+
+
+def walk_with_law(ros, tmp_path, domain: int, model: str, params, speed: float, sim_params=(), tops: int = 20):
+    """Sim and controller (``params``) at ``speed``, lockstep, for ``tops`` TOPs from standing (the
+    DP tables) or from 0.8 times the equilibrium TOP pitch rate (the linear laws: the torso walker's
+    gain-scheduled laws fall back from standing, see ``walker_dp compare --model torso``).
+
+    Checks that the TOP rates settle on the law's equilibrium (LawFactory's, what the node
+    builds) and that active_policy says so; returns (law, active_policy body, the hip's
+    forward speed over the last 8 steps, from hip_state at the TOP stamps, the TOPs).
+    """
+    from walker_dp_controller.control_laws import LawFactory
+    from walker_dp_controller.ros_msgs import choose_policy
+    lib = PolicyLibrary.load(default_policy_dir(model))
+    kind = next((p.split(":=")[1] for p in params if p.startswith("controller_type")), "dp")
+    mode = "blend" if "speed_mode:=blend" in params else "nearest"
+    law = LawFactory(lib, kind, mode).law_for(choose_policy(lib, speed).index, speed)
+    target = law.equilibrium["top_pitch_rate"]
+    if kind != "dp":     # a linear law is a law near its equilibrium: it starts walking at 0.8 x*
+        sim_params = tuple(sim_params) + (f"initial_pitch_rate:={0.8 * target!r}",)
+    env, probe = ros(domain)
+    w = Walker(probe)
+    raw_hips, hip_sub = probe.collect_raw(JointState, "hip_state", qos_profile("hip_state"))
+    with sim_proc(env, tmp_path, f"model:={walkers.body_of(model)}", "real_time_factor:=0.0",
+                  "lockstep_max_factor:=5.0", "command_timeout:=10.0", *sim_params) as sim:
+        probe.wait_for(lambda: w.tops, 30, "TOP 0", [sim])
+        with controller_proc(env, tmp_path, f"model:={model}", "wait_for_subscribers:=1",
+                             f"initial_speed:={speed!r}", *params) as ctl:
+            procs = [sim, ctl]
+            probe.wait_for(lambda: len(w.tops) >= tops, 180, f"{tops} TOPs from standing", procs)
+            probe.wait_for(lambda: raw_hips and raw_stamp_ns(raw_hips[-1]) >= stamp_ns(w.tops[tops - 1]), 60,
+                           f"hip_state up to TOP {tops - 1}", procs)
+            probe.node.destroy_subscription(hip_sub)
+            st = w.last_status()
+            assert st["fallen"] == "false" and st["commands_rejected"] == "0", st
+            assert sim.stop() == 0 and ctl.stop() == 0
+    assert settled_within(w.rates(), 0, target, steps=12), (w.rates(), target)
+    body = json.loads(w.active[-1].data)
+    assert body["model"] == model and math.isclose(body["top_pitch_rate"], target)
+    hips = deserialize_all(raw_hips, JointState)
+    stamps = np.array([stamp_ns(m) for m in hips])
+    a, b = (stamp_ns(w.tops[i]) for i in (tops - 9, tops - 1))
+    ia, ib = (int(np.argmin(np.abs(stamps - t))) for t in (a, b))
+    measured = (joint(hips[ib], "hip_x") - joint(hips[ia], "hip_x")) / ((stamps[ib] - stamps[ia]) * 1e-9)
+    return law, body, measured, w.tops[:tops]
+
+
+def check_law_walk(law, body, measured, speed, mode):
+    """The blend tracks the commanded speed itself; a linear law walks at its policy's speed."""
+    want = speed if mode == "blend" else law.equilibrium["forward_speed"]
+    assert measured == pytest.approx(want, rel=0.03), (measured, want)
+    if mode == "blend":
+        assert body["forward_speed"] == pytest.approx(speed, rel=0.03)
+        assert 0 < law.law.weight < 1
+
+
+@pytest.mark.parametrize("domain, case", [(40, LAW_CASES[0]), (41, LAW_CASES[1]), (42, LAW_CASES[2])])
+def test_torso_controller_types_and_speed_blend_across_processes(ros, tmp_path, domain, case):
+    """model:=torso with speed_mode blend, controller_type lqr and gain_scheduled: settled on the
+    law's equilibrium, at the commanded speed (blend) or the policy's (linear laws), within 3 %."""
+    params, speed_of = case
+    speed = speed_of(TORSO)
+    law, body, measured, tops = walk_with_law(ros, tmp_path, domain, "torso", params, speed)
+    check_law_walk(law, body, measured, speed, "blend" if "blend" in params[0] else "nearest")
+    # the law's torso target leans the torso: the TOP torso angle settles on the equilibrium's
+    assert abs(joint(tops[-1], "torso_pitch") - law.equilibrium["torso_angle"]) < 0.01
 
 
 def test_demo_with_the_torso_walker(tmp_path):

@@ -73,7 +73,7 @@ def blend_for_speed(library, speed: float, problem=None, tol: float = BLEND_TOLE
         got = eq["forward_speed"]
         if abs(got / speed - 1.0) <= tol:
             break
-        ends[got > speed] = (b.weight, got)       # keep the bracket around the command
+        ends[int(got > speed)] = (b.weight, got)      # keep the bracket around the command
         (w0, s0), (w1, s1) = ends
         if not s0 < speed < s1:
             break

@@ -40,7 +40,6 @@ from .paths import default_policy_dir
 from .policy import PolicyFileError, PolicyLibrary
 from .ros_msgs import active_policy_json, choose_policy
 
-PLANAR_ONLY = "stopping and standing, controller_type gain_scheduled/lqr and speed_mode blend"
 
 
 class ConfigError(Exception):
@@ -87,21 +86,20 @@ class DpControllerNode(Node):
             raise ConfigError(f"the policies are for model {library.model!r}, not {self.model!r}")
         self.library = library
         self._state_names = tuple(library.policies[0].state_names)
-        # the planar walker's extras: stopping and standing, the linear laws, the speed blend
-        planar = simulator_class(walkers.body_of(self.model)).hooks_class.can_stand
-        if not planar and (kind, mode) != ("dp", "nearest"):
-            raise ConfigError(f"model {self.model!r} runs controller_type dp with speed_mode nearest; "
-                              f"{PLANAR_ONLY} are for the planar walker only")
         try:
-            self._laws = LawFactory(library, kind, mode)
+            self._laws = LawFactory(library, kind, mode)    # every walker: its own problem's laws
         except ValueError as e:
             raise ConfigError(str(e)) from None
+        self.get_logger().info(f"controller_type {kind}, speed_mode {mode}")
 
-        self._stand = None               # the standing law: planar only
-        if planar:
+        self._stand = None               # the standing law: only a body that can stand (planar)
+        if simulator_class(walkers.body_of(self.model)).hooks_class.can_stand:
             from .standing import load_standing_law
             self._stand = load_standing_law(stand_dir or None)   # PolicyFileError: refused at start
         self.modes = ModeMachine(can_stand=self._stand is not None)
+        if self._stand is None:
+            self.get_logger().info(f"model {self.model}: stopping and standing are for the planar walker "
+                                   f"only; cmd_vel 0 walks at the slowest policy")
         self._pub_cmd = self.create_publisher(JointState, "step_command", qos_profile("step_command"))
         if self._stand is not None:
             self._pub_stand = self.create_publisher(Float64MultiArray, "stand_law",

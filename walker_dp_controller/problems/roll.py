@@ -44,7 +44,7 @@ import numpy as np
 from walker_sim import walkers
 from walker_sim.models import roll
 from walker_sim.models.roll import RollParams
-from ..closed_loop import run_tops
+from ..closed_loop import ClosedLoopRun, Loop, run_tops
 from ..dp import costs
 from ..dp.grid import Grid, tensor_product
 from ..dp.solver import TransitionTable
@@ -338,6 +338,30 @@ def equilibrium(policy, p: RollParams = RollParams(), guess: float = 0.8, tol: f
             "forward_speed": float(costs.step_speed(phi, T, p.leg_length)), "residual": float(resid),
             "converged": bool(resid < 1e-6), "spectral_radius": rho, "roll_spectral_radius": rho_roll,
             "stable": bool(rho < 1.0), "jacobian": J.tolist()}
+
+
+@dataclass
+class RollScheduleRun(ClosedLoopRun):
+    """ClosedLoopRun plus the step roll taken at each TOP (rad)."""
+
+    step_roll: np.ndarray = None
+
+
+def _set_action_order(phi, phr, tau) -> tuple:
+    """Table-order actions in the simulator's ``set_action`` order (step angle, torque, step roll)."""
+    return phi, tau, phr
+
+
+#: The velocity-schedule loop of :func:`walker_dp_controller.closed_loop.run_schedule` (``walker_dp
+#: compare``): at each TOP the policy is looked up at (TOP pitch rate, roll, roll rate).  Not the
+#: module's ``CLOSED_LOOP``: ``walker_dp simulate`` and ``plot`` do not cover this walker.
+SCHEDULE_LOOP = Loop(
+    "roll",
+    observe=lambda sim, x: (x, *sim.last_top_roll),
+    act=lambda pol, obs, p: _set_action_order(*clip_action(*pol.action(*obs), p)),
+    run_cls=RollScheduleRun,
+    extras=lambda pol, obs, a: (a[2],),
+    extra_names=("step_roll",))
 
 
 @dataclass
