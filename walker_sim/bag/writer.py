@@ -2,18 +2,17 @@
 
 The library writes the Header (profile ``ros2``), zstd chunks with their
 message indexes, the ``rosbag2`` metadata record, DataEnd and the summary.
-This class decides where chunks end (``Writer.flush()``, which also flushes
-the file, so a finished chunk is in the kernel at once); see
-docs/recording.md for the layout and the SIGKILL bound.
+This class ends each chunk (``Writer.flush()``, which also flushes the file,
+so a finished chunk is in the kernel at once): before a message that would
+take it past ``chunk_size`` (a larger message gets an indexed chunk of its
+own, rosbag2#2040), when it is full, or on :meth:`flush`.  After SIGKILL the
+file is readable up to its last finished chunk; :func:`recover_bag` does the rest.
 """
 from __future__ import annotations
 
 import os
 import time
-from bisect import bisect_left
-from collections import deque
 from dataclasses import dataclass
-from itertools import accumulate, repeat, starmap
 from pathlib import Path
 
 from mcap.data_stream import RecordBuilder
@@ -57,14 +56,12 @@ class BagWriter:
             cid = bag.add_topic("/hip_state", "sensor_msgs/msg/JointState")
             bag.write(cid, cdr_bytes, log_time_ns, publish_time_ns)
 
-    A chunk ends before a message that would take it past ``chunk_size``
-    (>= 1024; a larger message gets a chunk of its own, with its index:
-    rosbag2#2040), once it is full, and on :meth:`flush`.  After SIGKILL
-    at most the open chunk is lost.  ``custom_data``: str -> str mapping for
-    ``metadata.yaml``.  For recovery: ``file_name`` (default
-    ``<bag_dir name>_0.mcap``), ``write_path`` (where the bytes go instead) and
-    ``metadata_file`` (write ``metadata.yaml`` on close).  The bag directory
-    must not already hold the ``.mcap`` or a ``metadata.yaml``.
+    ``chunk_size``: uncompressed bytes per chunk (>= 1024); after SIGKILL at
+    most the open chunk is lost (chunks are zstd-compressed).
+    ``custom_data``: str -> str mapping for ``metadata.yaml``.  ``file_name``
+    (default ``<bag_dir name>_0.mcap``), ``write_path`` (where the bytes go
+    instead, for recovery) and ``metadata_file`` (write ``metadata.yaml`` on close).
+    The bag directory must not already hold the ``.mcap`` or a ``metadata.yaml``.
     """
 
     def __init__(self, bag_dir, chunk_size: int = DEFAULT_CHUNK_SIZE, *,
@@ -87,9 +84,10 @@ class BagWriter:
         except FileExistsError:
             raise BagExistsError(f"{self.mcap_path} exists: choose a new bag directory "
                                  f"or move the old bag away") from None
-        # the library never ends a chunk by itself: write_many() and flush() do
+        # the library never ends a chunk by itself: write() and flush() do
         self._mcap = Writer(self._file, chunk_size=1 << 62, compression=CompressionType.ZSTD,
                             enable_data_crcs=True)
+        self._add = self._mcap.add_message
         self._mcap.start(profile="ros2", library=LIBRARY)
         self._file.flush()
         self._closed = False
@@ -97,7 +95,7 @@ class BagWriter:
         self._topics: dict = {}            # name -> _Topic
         self._by_key: dict = {}            # name or channel id -> _Topic
         self._schemas: dict = {}           # type name -> schema id
-        self._start, self._end = _NO_TIME, 0   # log-time range written
+        self._start, self._end = _NO_TIME, 0
         self._chunk_bytes = 0              # uncompressed bytes in the open chunk
         self._pending = 0                  # messages in the open chunk
         self._pending_since = 0.0
@@ -147,10 +145,9 @@ class BagWriter:
             self._chunk_bytes += record_size(Schema(id=sid, name=d.type_name, encoding=d.encoding,
                                                     data=data))
         meta = {"offered_qos_profiles": dump_qos_profiles(qos), "topic_type_hash": d.type_hash}
-        sid = self._schemas[d.type_name]
-        cid = self._mcap.register_channel(name, "cdr", sid, meta)
+        cid = self._mcap.register_channel(name, "cdr", self._schemas[d.type_name], meta)
         self._chunk_bytes += record_size(Channel(id=cid, topic=name, message_encoding="cdr",
-                                                 schema_id=sid, metadata=meta))
+                                                 schema_id=self._schemas[d.type_name], metadata=meta))
         self._topics[name] = self._by_key[name] = self._by_key[cid] = _Topic(cid, name, d, qos)
         return cid
 
@@ -159,48 +156,38 @@ class BagWriter:
         """Append one CDR message to ``topic`` (name or id).  Times in integer ns:
         receive time, source time (default: the receive time); ``sequence``
         default: a count per topic."""
-        t = self._topic(topic)
-        self._add_one((t.id, log_time_ns, data,
-                       log_time_ns if publish_time_ns is None else publish_time_ns,
-                       (t.count if sequence is None else sequence) & 0xFFFFFFFF),
-                      MESSAGE_OVERHEAD + len(data))
-        t.count += 1
-        self._start, self._end = min(self._start, log_time_ns), max(self._end, log_time_ns)
+        self.write_many(topic, ((data, log_time_ns, publish_time_ns, sequence),))
 
     def write_many(self, topic, rows) -> None:
         """Append messages of one topic: ``rows`` of (data, log_time_ns, publish_time_ns,
-        sequence) as :meth:`write` takes them (the recorder's path: one call per batch).
-
-        The library is called from C (``starmap``) for the messages that fit in
-        the open chunk; only a message at which a chunk ends goes through
-        :meth:`_add_one`.  The chunks are the same as with :meth:`write`."""
-        t = self._topic(topic)
-        rows = list(rows)
-        if not rows:
-            return
-        data, logs, pubs, seqs = zip(*rows)
-        if None in pubs:
-            pubs = [lg if p is None else p for lg, p in zip(logs, pubs)]
-        if None in seqs:
-            seqs = [t.count + k if s is None else s for k, s in enumerate(seqs)]
-        if not 0 <= min(seqs) <= max(seqs) <= 0xFFFFFFFF:   # MCAP sequences are 32-bit
-            seqs = [s & 0xFFFFFFFF for s in seqs]
-        args = list(zip(repeat(t.id), logs, data, pubs, seqs))
-        ends = list(accumulate(map(MESSAGE_OVERHEAD.__add__, map(len, data)), initial=0))
-        k, n = 0, len(args)
-        while k < n:
-            if not self._pending:
-                self._pending_since = time.monotonic()
-            # messages k..j-1 keep the open chunk below chunk_size
-            j = max(k, bisect_left(ends, ends[k] + self.chunk_size - self._chunk_bytes, k) - 1)
-            deque(starmap(self._mcap.add_message, args[k:j]), 0)
-            self._pending += j - k
-            self._chunk_bytes += ends[j] - ends[k]
-            if j < n:
-                self._add_one(args[j], ends[j + 1] - ends[j])
-            k = j + 1
-        t.count += n
-        self._start, self._end = min(self._start, *logs), max(self._end, *logs)
+        sequence) as :meth:`write` takes them (the recorder's path: one call per batch)."""
+        t = self._by_key.get(topic)
+        if t is None:
+            self._check_open()
+            raise UnknownTopicError(f"topic {topic!r} was not added: call add_topic() first")
+        add, cid, limit, count = self._add, t.id, self.chunk_size, t.count
+        start, end = self._start, self._end
+        try:
+            for data, log, pub, seq in rows:
+                size = MESSAGE_OVERHEAD + len(data)
+                if self._pending and self._chunk_bytes + size > limit:
+                    self._write_chunk()     # keep chunks below chunk_size
+                if not self._pending:
+                    self._check_open()
+                    self._pending_since = time.monotonic()
+                add(cid, log, data, log if pub is None else pub,
+                    (count if seq is None else seq) & 0xFFFFFFFF)
+                count += 1
+                self._pending += 1
+                self._chunk_bytes += size
+                if log < start:
+                    start = log
+                if log > end:
+                    end = log
+                if self._chunk_bytes >= limit:
+                    self._write_chunk()
+        finally:
+            t.count, self._start, self._end = count, start, end
 
     def flush(self) -> None:
         """Write the open chunk now (the recorder calls this when it gets old)."""
@@ -209,10 +196,9 @@ class BagWriter:
 
     def metadata(self) -> dict:
         """The ``rosbag2_bagfile_information`` mapping for what was written so far."""
-        return bag_metadata(relative_path=self.file_name, start_ns=self._start,
-                            end_ns=self._end, custom_data=self.custom_data,
+        return bag_metadata(relative_path=self.file_name, start_ns=self._start, end_ns=self._end,
                             topics=[(t.name, t.definition, t.qos, t.count)
-                                    for t in self._topics.values()])
+                                    for t in self._topics.values()], custom_data=self.custom_data)
 
     def close(self) -> Path:
         """Write the last chunk, the summary, the footer and ``metadata.yaml``; idempotent."""
@@ -236,26 +222,6 @@ class BagWriter:
     def _check_open(self) -> None:
         if self._closed:
             raise ValueError(f"bag {self.bag_dir} is closed")
-
-    def _topic(self, topic) -> _Topic:
-        t = self._by_key.get(topic)
-        self._check_open()
-        if t is None:
-            raise UnknownTopicError(f"topic {topic!r} was not added: call add_topic() first")
-        return t
-
-    def _add_one(self, args: tuple, size: int) -> None:
-        """Add one message (``Writer.add_message`` arguments, record size), ending the open
-        chunk before it if it does not fit and after it if the chunk is full."""
-        if self._pending and self._chunk_bytes + size > self.chunk_size:
-            self._write_chunk()
-        if not self._pending:
-            self._pending_since = time.monotonic()
-        self._mcap.add_message(*args)
-        self._pending += 1
-        self._chunk_bytes += size
-        if self._chunk_bytes >= self.chunk_size:
-            self._write_chunk()
 
     def _write_chunk(self) -> None:
         if self._pending:
