@@ -25,7 +25,7 @@ from .errors import BagNotFoundError
 from .metadata import load_qos_profiles, read_metadata_yaml
 from .msgdefs import MessageDefinition
 
-# what reading a damaged stretch can raise (zstd, CRC, struct, utf-8, yaml and framing errors)
+# what reading a damaged stretch can raise (zstd, CRC, struct, utf-8 and framing errors)
 DAMAGE_ERRORS = (McapError, ValueError, struct.error, zstandard.ZstdError, EOFError, OSError,
                  StopIteration)
 
@@ -165,11 +165,11 @@ class BagReader:
     def __init__(self, bag):
         self.bag_dir, self.mcap_path = resolve_bag(bag)
         self.metadata = read_metadata_yaml(self.bag_dir)
-        # metadata.yaml's entry per topic name (its type and count)
-        listed = (self.metadata or {}).get("topics_with_message_count")
-        self._listed = {t["topic_metadata"]["name"]: t for t in
-                        (listed if isinstance(listed, list) else [])
-                        if isinstance(t, dict) and "name" in t.get("topic_metadata", {})}
+        try:   # metadata.yaml's entry per topic name (its type and count)
+            self._listed = {t["topic_metadata"]["name"]: t
+                            for t in self.metadata["topics_with_message_count"] or []}
+        except (KeyError, TypeError):
+            self._listed = {}
         self.report = ReadReport(str(self.mcap_path))
         self.schemas: dict = {}        # id -> mcap.records.Schema
         self.channels: dict = {}       # id -> mcap.records.Channel
@@ -237,7 +237,7 @@ class BagReader:
                 self.channels[c].topic: n
                 for c, n in self._summary.statistics.channel_message_counts.items()
                 if c in self.channels}
-        elif self.metadata is not None:
+        elif self._listed:
             try:
                 report.expected_per_topic = {name: int(t["message_count"])
                                              for name, t in self._listed.items()}
