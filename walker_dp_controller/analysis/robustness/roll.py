@@ -42,9 +42,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import partial
-from typing import NamedTuple
 
 import numpy as np
 
@@ -52,8 +51,8 @@ from walker_sim import perturbations as pert
 from walker_sim.models import roll
 from walker_sim.models.roll import RollParams
 from ...problems.roll import clip_action, policy_actions
-from .core import Figures, Report, SpecBase, closed_loop, intervals, inward as _inward, most_common, \
-    run_on_simulator, run_parts, scan_thresholds
+from .core import Figures, Loop, PolicyResult, Report, SpecBase, Threshold, bracket, closed_loop, extreme, \
+    holds_speed, intervals, inward as _inward, most_common, run_on_simulator, run_parts, scan_thresholds, unit_noise
 
 P = RollParams()
 CONTROLLERS = ("dp",)
@@ -87,12 +86,6 @@ class RollRobustnessSpec(SpecBase):
     NO_SIM_CHECK = dict(sim_check_v=())
 
 
-class Threshold(NamedTuple):
-    value: float          # largest value with every scanned value up to it passing
-    fail: float | None    # first failing value (None: nothing failed in the scan range)
-    fails_by: str         # how it fails there: a fall reason, not_recovered, speed_off_band, beyond scan
-
-
 Spec = RollRobustnessSpec
 
 
@@ -122,19 +115,9 @@ def mismatched_step(x, step_angle, step_roll, ankle_torque, params: RollParams =
     return nx, reason
 
 
-class Rollout(NamedTuple):
-    states: np.ndarray   # (n, steps + 1, 3) TOP states (nan from a fall on)
-    alive: np.ndarray    # (n,) bool
-    reason: np.ndarray   # (n,) int8 code of roll.REASONS (0 = no fall)
-
-    @property
-    def final(self) -> np.ndarray:
-        return self.states[:, -1]
-
-
 def rollout(law, x0, steps: int, params: RollParams = P, push=None, noise=None, mass=None, leg_length=None,
-            torque_limit=None) -> Rollout:
-    """n closed loops at once from ``x0`` (n, 3).
+            torque_limit=None) -> Loop:
+    """n closed loops at once from ``x0`` (n, 3): a :class:`.core.Loop` (fall codes of ``roll.REASONS``).
 
     ``push`` (n, 2): (forward, lateral +y) N s at the first TOP, after its
     action is chosen; ``noise`` (n, steps, 3) added to the state the law sees;
@@ -151,11 +134,10 @@ def rollout(law, x0, steps: int, params: RollParams = P, push=None, noise=None, 
             xs = xs + np.column_stack([dw, np.zeros(i.size), dr])
         return mismatched_step(xs, phi, phr, tau, params, mass[i], leg[i], lim[i])
 
-    loop = closed_loop(x0, steps, step)
-    return Rollout(loop.states, loop.alive, loop.reason)
+    return closed_loop(x0, steps, step)
 
 
-def recovered(r: Rollout, x_star: float, spec: RollRobustnessSpec) -> np.ndarray:
+def recovered(r: Loop, x_star: float, spec: RollRobustnessSpec) -> np.ndarray:
     tail = r.states[:, -spec.settle:]
     with np.errstate(invalid="ignore"):
         return r.alive & np.all((np.abs(tail[..., 0] - x_star) <= spec.tol_pitch_rate)
@@ -163,15 +145,9 @@ def recovered(r: Rollout, x_star: float, spec: RollRobustnessSpec) -> np.ndarray
                                 & (np.abs(tail[..., 2]) <= spec.tol_roll_rate), axis=1)
 
 
-def _reasons(r: Rollout, ok, drift: str = "not_recovered") -> np.ndarray:
+def _reasons(r: Loop, ok, drift: str = "not_recovered") -> np.ndarray:
     """Per row: '' where ``ok``, else the fall reason, else ``drift``."""
     return np.where(ok, "", np.where(r.alive, drift, np.array(roll.REASONS, dtype=object)[r.reason]))
-
-
-def _most(why) -> str:
-    """The most frequent non-empty reason of ``why`` (``ok`` when there is none)."""
-    why = np.asarray(why, dtype=str)
-    return most_common(why[why != ""]) if (why != "").any() else "ok"
 
 
 # --- thresholds: every candidate of one policy in one batched rollout ----------------
@@ -186,8 +162,7 @@ def _experiments(x_star: float, spec: RollRobustnessSpec) -> dict:
     Besides :data:`METRICS`, ``push_lateral_left`` (-y), the mirror image of ``push_lateral``.
     """
     S, N = spec.seeds, spec.steps
-    z = {0: np.array([pert.TopNoise(1.0, s).samples(N) for s in range(S)]),           # pitch rate
-         1: np.array([pert.TopNoise(1.0, 1000 + s).samples(N) for s in range(S)])}    # roll
+    z = {0: unit_noise(S, N), 1: unit_noise(S, N, 1000)}     # pitch rate, roll
 
     def start(n):
         return np.tile([x_star, 0.0, 0.0], (n, 1))
@@ -208,14 +183,13 @@ def _experiments(x_star: float, spec: RollRobustnessSpec) -> dict:
 
     def all_seeds(r, s):
         why = _reasons(r, r.alive).reshape(s.size, S)
-        return r.alive.reshape(s.size, S).all(axis=1), [_most(w) for w in why]
+        return r.alive.reshape(s.size, S).all(axis=1), [most_common(w, skip="") for w in why]
 
     def scaled(key):
         return lambda s: {"x0": start(s.size), key: s}
 
-    def holds_speed(r, _):
-        with np.errstate(invalid="ignore"):
-            ok = r.alive & (np.abs(np.mean(r.states[:, -10:, 0], axis=1) - x_star) <= spec.speed_band * x_star)
+    def speed_held(r, _):
+        ok = holds_speed(r.alive, r.states[..., 0], x_star, spec.speed_band)
         return ok, _reasons(r, ok, "speed_off_band")
 
     return {"push_forward": (0.0, spec.push_max, push(1.0, 0.0), by_recovery),
@@ -224,22 +198,22 @@ def _experiments(x_star: float, spec: RollRobustnessSpec) -> dict:
             "push_lateral_left": (0.0, spec.lateral_max, push(0.0, -1.0), by_recovery),
             "noise": (0.0, spec.noise_max, noisy(0), all_seeds),
             "roll_noise": (0.0, spec.roll_noise_max, noisy(1), all_seeds),
-            "mass_lo": (1.0, spec.mass_range[0], scaled("mass"), holds_speed),
-            "mass_hi": (1.0, spec.mass_range[1], scaled("mass"), holds_speed),
-            "leg_lo": (1.0, spec.leg_range[0], scaled("leg_length"), holds_speed),
-            "leg_hi": (1.0, spec.leg_range[1], scaled("leg_length"), holds_speed),
-            "torque": (1.0, 0.0, scaled("torque_limit"), holds_speed)}
+            "mass_lo": (1.0, spec.mass_range[0], scaled("mass"), speed_held),
+            "mass_hi": (1.0, spec.mass_range[1], scaled("mass"), speed_held),
+            "leg_lo": (1.0, spec.leg_range[0], scaled("leg_length"), speed_held),
+            "leg_hi": (1.0, spec.leg_range[1], scaled("leg_length"), speed_held),
+            "torque": (1.0, 0.0, scaled("torque_limit"), speed_held)}
 
 
 def _batch(law, parts, steps, params) -> list:
-    """One rollout over the concatenated rows of ``parts`` (rollout kwargs); one Rollout per part."""
+    """One rollout over the concatenated rows of ``parts`` (rollout kwargs); one Loop per part."""
     return run_parts(parts, partial(rollout, law, steps=steps, params=params),
                      {"x0": None, "push": lambda n: np.zeros((n, 2)), "noise": lambda n: np.zeros((n, steps, 3)),
                       "mass": np.ones, "leg_length": np.ones, "torque_limit": np.ones})
 
 
 def thresholds(law, x_star: float, spec: RollRobustnessSpec, params: RollParams = P, names=METRICS, extra=()):
-    """({name: Threshold}, [Rollout per part of ``extra``]): scan, then refine, each one batched rollout.
+    """({name: Threshold}, [Loop per part of ``extra``]): scan, then refine, each one batched rollout.
 
     ``extra``: more rollout kwargs run with the scan (the basin).
     """
@@ -259,9 +233,7 @@ def thresholds(law, x_star: float, spec: RollRobustnessSpec, params: RollParams 
         return out
 
     scans = scan_thresholds({k: exps[k][:2] for k in names}, run, spec.scan, spec.refine, rerun_ends=False)
-    return ({k: Threshold(float(sc.value[0]), None if math.isnan(sc.fail[0]) else float(sc.fail[0]),
-                          "beyond scan" if math.isnan(sc.fail[0]) else str(sc.failing[0]))
-             for k, sc in scans.items()}, extra_res[0])
+    return {k: sc.threshold(0) for k, sc in scans.items()}, extra_res[0]
 
 
 def push_outcome(law, x_star: float, impulse: float, lateral: float, spec: RollRobustnessSpec,
@@ -301,7 +273,7 @@ def sim_checks(law, x_star: float, push: dict, spec: RollRobustnessSpec, params:
     ``push``: {"forward" | "backward" | "lateral": threshold N s}; zeros are skipped.
     """
     dirs = {"forward": (1, 0), "backward": (-1, 0), "lateral": (0, 1)}
-    cases = [(k, J * f) for k, J in push.items() if J > 0 for f in (0.97, 1.03)]
+    cases = bracket(push)
     if not cases:
         return []
     J = np.array([[dirs[k][0] * j, dirs[k][1] * j] for k, j in cases])
@@ -309,7 +281,7 @@ def sim_checks(law, x_star: float, push: dict, spec: RollRobustnessSpec, params:
     out = []
     for (k, j), (jx, jy), ok in zip(cases, J, vec):
         tops, why = simulate_push(law, x_star, jx, jy, spec.steps, params)
-        sim_ok = bool(recovered(Rollout(tops[None], np.array([not why]), None), x_star, spec)[0])
+        sim_ok = bool(recovered(Loop(tops[None], np.array([not why]), None, None), x_star, spec)[0])
         out.append((f"{k} {j:.4f} N s", bool(ok), sim_ok))
     return out
 
@@ -317,9 +289,7 @@ def sim_checks(law, x_star: float, push: dict, spec: RollRobustnessSpec, params:
 # --- per policy ------------------------------------------------------------------
 
 @dataclass
-class RollPolicyRobustness:
-    v: float
-    forward_speed: float          # m/s at the equilibrium
+class RollPolicyRobustness(PolicyResult):
     x_star: float                 # rad/s, equilibrium TOP pitch rate w*
     spectral_radius: float        # of the equilibrium's 3-D return map (policy metadata)
     at_equilibrium: bool          # x* itself recovered
@@ -337,7 +307,6 @@ class RollPolicyRobustness:
     mass: tuple
     leg_length: tuple
     torque_limit: Threshold
-    sim_checks: list = field(default_factory=list)
 
     @property
     def basin_fraction(self) -> float:
@@ -386,17 +355,10 @@ def evaluate_library(library, spec: RollRobustnessSpec = RollRobustnessSpec(), p
 
 # --- the report ----------------------------------------------------------------
 
-def _t(th: Threshold, fmt: str = ".3f") -> str:
-    return f">= {th.value:{fmt}}" if th.fail is None else f"{th.value:{fmt}}; {th.fails_by}"
-
-
 def _span(rs, attr, fmt=".3f") -> str:
-    ths = [getattr(r, attr) for r in rs]
-    vals = [t.value for t in ths]
-    lo, hi = int(np.argmin(vals)), int(np.argmax(vals))
-    ge = [">= " if t.fail is None else "" for t in ths]     # the end of the scan: nothing failed
-    return (f"{ge[lo]}{vals[lo]:{fmt}} (v = {rs[lo].v:g}) to {ge[hi]}{vals[hi]:{fmt}} "
-            f"(v = {rs[hi].v:g})")
+    """The least and greatest threshold ``attr`` over the rows ``rs``, each with its v."""
+    kw = dict(value=lambda r: getattr(r, attr).value, fmt=fmt, end=lambda r: getattr(r, attr).fail is None)
+    return f"{extreme(rs, fn=min, **kw)} to {extreme(rs, fn=max, **kw)}"
 
 
 def findings(results: list, spec: RollRobustnessSpec) -> list:
@@ -432,7 +394,7 @@ def findings(results: list, spec: RollRobustnessSpec) -> list:
                "and the simulator check only at the next TOP, so read those forward thresholds as upper bounds.")
     out.append(f"TOP noise walked on every seed: pitch rate sigma {_span(rs, 'noise')} rad/s; roll angle "
                f"sigma {_span(rs, 'roll_noise', '.4f')} rad{over} (most often failing by "
-               f"{_most([r.roll_noise.fails_by for r in results])}).")
+               f"{most_common([r.roll_noise.fails_by for r in results], skip='')}).")
     weak = max(results, key=lambda r: r.torque_limit.value)
     out.append(f"Tolerated at every speed: mass x{_inward(max(r.mass[0] for r in results), min(r.mass[1] for r in results))}, "
                f"leg length x{_inward(max(r.leg_length[0] for r in results), min(r.leg_length[1] for r in results))}, "
@@ -456,9 +418,9 @@ def format_report(results: list, spec: RollRobustnessSpec, seconds: float, comma
             f"the closed loop is the exact vectorised step map, {spec.steps} steps. *Recovered* = no fall and, at "
             f"each of the last {spec.settle} TOPs, within {spec.tol_pitch_rate} rad/s of w*, {spec.tol_roll} rad of "
             f"upright and {spec.tol_roll_rate} rad/s of zero roll rate. Terrain is not covered: this walker's "
-            "touchdown guard assumes flat ground.\n\n## Findings\n")
-    rep.add(*(f"* {f}" for f in findings(results, spec)))
-    rep.add(f"\n## Protocol\n\n* Thresholds: {spec.scan} points over the range, then {spec.refine} over the first "
+            "touchdown guard assumes flat ground.\n")
+    rep.findings(findings(results, spec))
+    rep.add(f"## Protocol\n\n* Thresholds: {spec.scan} points over the range, then {spec.refine} over the first "
             "failing interval; the value is the largest with everything below it passing, `>=` where nothing "
             f"failed. Resolution: push {spec.resolution(spec.push_max):.4f} N s, lateral "
             f"{spec.resolution(spec.lateral_max):.4f} N s, pitch-rate noise {spec.resolution(spec.noise_max):.4f} "
@@ -490,10 +452,10 @@ def format_report(results: list, spec: RollRobustnessSpec, seconds: float, comma
           f"![basin](figures/{stem}_basin.png)")
     table("Largest push recovered (N s; how the first larger one fails)",
           ["forward", "backward", "lateral (+y)", "lift-off bound 3 - w*"],
-          lambda r: [_t(r.push_forward), _t(r.push_backward), _t(r.push_lateral), f"{P.max_pitch_rate - r.x_star:.3f}"],
+          lambda r: [r.push_forward.cell(), r.push_backward.cell(), r.push_lateral.cell(), f"{P.max_pitch_rate - r.x_star:.3f}"],
           f"![push](figures/{stem}_push.png)")
     table("TOP noise tolerated (std; how the first larger one fails)", ["pitch rate (rad/s)", "roll (rad)"],
-          lambda r: [_t(r.noise), _t(r.roll_noise, ".4f")])
+          lambda r: [r.noise.cell(), r.roll_noise.cell(".4f")])
     table("Model mismatch tolerated (simulated / nominal)", ["mass", "leg length", "torque limit"],
           lambda r: [_inward(*r.mass, 3), _inward(*r.leg_length, 3),
                      f">= {r.torque_limit.value:.3f}"])

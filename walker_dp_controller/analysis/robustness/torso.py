@@ -87,8 +87,8 @@ import numpy as np
 from walker_sim import perturbations as pert
 from walker_sim.models import torso
 from walker_sim.models.torso import TorsoParams
-from .core import Figures, Report, SpecBase, closed_loop, dash as _r, ge as _ge, inward as _inward, \
-    run_on_simulator, run_parts, scan_thresholds
+from .core import Figures, PolicyResult, Report, SpecBase, closed_loop, dash as _r, ge as _ge, \
+    holds_speed, inward as _inward, run_on_simulator, run_parts, scan_thresholds, unit_noise
 
 P = TorsoParams()
 CONTROLLERS = ("dp",)
@@ -123,11 +123,9 @@ class TorsoRobustnessSpec(SpecBase):
 
 
 @dataclass
-class TorsoRobustness:
-    """Metrics of one policy (see the module docstring)."""
+class TorsoRobustness(PolicyResult):
+    """Metrics of one policy (see the module docstring); its forward speed is the stored equilibrium's."""
 
-    v: float
-    forward_speed: float             # m/s at the stored equilibrium
     x_star: tuple                    # (omega rad/s, psi rad, nu rad/s) at TOP, carried-rate loop
     x_star_dp: tuple                 # (omega, psi) of the stored (torso-rate-dropped) equilibrium
     basin_fraction: float
@@ -147,7 +145,6 @@ class TorsoRobustness:
     torque_limit: float = math.nan   # smallest scale walked
     mass: tuple = (1.0, 1.0)         # scale range walked
     leg_length: tuple = (1.0, 1.0)
-    sim_checks: list = field(default_factory=list)  # (label, step map ok, simulator ok)
 
 
 Spec = TorsoRobustnessSpec
@@ -309,8 +306,7 @@ def converged(r: Rollout, xs, spec: TorsoRobustnessSpec) -> np.ndarray:
 
 def held(r: Rollout, xs, spec: TorsoRobustnessSpec) -> np.ndarray:
     """No fall and the mean TOP rate of the last 10 steps within ``speed_band`` of x*."""
-    with np.errstate(invalid="ignore"):
-        return r.alive & (np.abs(np.mean(r.rates[:, -10:], axis=1) - xs[:, 0]) <= spec.speed_band * xs[:, 0])
+    return holds_speed(r.alive, r.rates, xs[:, 0], spec.speed_band)
 
 
 def basin_grid(policy, spec: TorsoRobustnessSpec, params: TorsoParams = P) -> np.ndarray:
@@ -329,8 +325,7 @@ def _experiment(kind, values, xs, spec, params) -> dict:
     v = np.repeat(values.ravel(), S)
     part = {"owner": owner, "x0": xs[owner]}
     if kind == "noise":
-        base = np.array([pert.TopNoise(1.0, s).samples(spec.steps) for s in range(spec.seeds)])
-        return {**part, "noise": v[:, None] * np.tile(base, (n * m, 1))}
+        return {**part, "noise": v[:, None] * np.tile(unit_noise(spec.seeds, spec.steps), (n * m, 1))}
     if kind == "torque":
         return {**part, "torque_limit": v * params.max_ankle_torque}
     return {**part, "push": v if kind == "push_forward" else -v}
@@ -587,7 +582,7 @@ def _where(spec: TorsoRobustnessSpec) -> str:
 
 def _push_limits(results: list, spec: TorsoRobustnessSpec) -> str:
     """What sets the push limits: the pushed step itself (a fall at step 0) or the controller's recovery."""
-    res = spec.push_max / (spec.scan - 1) / (spec.refine - 1)
+    res = spec.resolution(spec.push_max)
     n = len(results)
     step0 = {d: [getattr(r, f"push_{d}_fails_by").endswith(", step 0") for r in results]
              for d in ("forward", "backward")}
@@ -667,15 +662,14 @@ def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, comm
         f"then a finer scan of the first failing interval ({spec.scan} then {spec.refine} points). Terrain is not "
         "covered for the torso walker: its touchdown guard theta = phi/2 assumes flat ground.", "")
     add(f"Protocol: `{spec.to_dict()}`", "")
-    add("## Basin of attraction", "")
-    add(f"Grid: {spec.basin_rates} pitch rates over [0, 3] rad/s x {spec.basin_torso} torso angles over the "
-        f"table's axis, torso at rest. ![basin](figures/{figure_prefix}_basin.png)", "")
+    rep.section("Basin of attraction", f"Grid: {spec.basin_rates} pitch rates over [0, 3] rad/s x {spec.basin_torso} "
+                f"torso angles over the table's axis, torso at rest. ![basin](figures/{figure_prefix}_basin.png)")
     rep.policy_table(results, ["x* rate (rad/s)", "x* torso (rad)", "x* torso rate (rad/s)", "DP x* rate (rad/s)",
                                "basin fraction", "converging / grid"],
                      lambda i, r: [f"{r.x_star[0]:.4f}", f"{r.x_star[1]:.4f}", f"{r.x_star[2]:.4f}",
                                    f"{r.x_star_dp[0]:.4f}", f"{r.basin_fraction:.2f}",
                                    f"{r.basin_count} / {r.basin_mask.size}"], "---:|" * 6)
-    add("## Largest push recovered", "")
+    rep.section("Largest push recovered")
     where = "at the TOP instant" if at_top else f"at phase {spec.push_phase:g} of the first step"
     add(f"Push {where}. *Fails by*: what the first failing push does (fall reason and step, step 0 being the "
         "pushed step itself, or `not_recovered`). *Next TOP*: the first TOP pitch rate after the limit push / "
@@ -701,7 +695,7 @@ def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, comm
                                "next TOP (rad/s)",
                                "lift-off / reversing push (N s)" if at_top else "rate after fwd push (rad/s)"],
                      push_cells, "---:|---|---:|---:|---|---:|---:|")
-    add("## TOP noise and model mismatch tolerated", "")
+    rep.section("TOP noise and model mismatch tolerated")
     add(f"Noise: largest sigma (rad/s) walked on {spec.seeds} seeds (`>=`: end of the scan, {spec.noise_max}). "
         f"Mismatch: scale ranges walked without a fall holding the speed within {spec.speed_band:.0%}, on a "
         f"geometric grid of {spec.mismatch_points} point(s) from 1 to each end of mass {spec.mass_range} and leg "
@@ -710,8 +704,7 @@ def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, comm
     rep.policy_table(results, ["noise sigma (rad/s)", "mass x", "leg length x", "torque limit x"],
                      lambda i, r: [_ge(r.noise, spec.noise_max), _inward(*r.mass), _inward(*r.leg_length),
                                    f"{r.torque_limit:.3f}"], "---:|" * 4)
-    add("## Findings", "")
-    add(*(f"* {s}" for s in findings(results, spec)), "")
+    rep.findings(findings(results, spec))
     checks = [(f"v={r.v:g}", c) for r in results for c in r.sim_checks]
     rep.cross_check(checks, lambda agree, n: (
         f"Each push threshold and the first failing push of its fine scan re-run with every step on "
