@@ -123,7 +123,7 @@ def test_torso_simulate_json_adds_the_torso_columns():
 @pytest.mark.parametrize("args, message", [
     (("simulate", "--model", "roll"), "not available for --model roll"),
     (("claims", "--model", "planar"), "claims covers the roll walker"),
-    (("compare", "--model", "roll"), "compare covers the planar walker"),
+    (("plot", "--model", "leg_mass", "--out", "/nonexistent/x"), "has no figures for --model leg_mass"),
     (("solve", "--model", "planar", "--out", "/nonexistent/x", "--vertical-out", "/nonexistent/y"), "--model torso"),
 ])
 def test_commands_a_walker_lacks_are_refused_with_a_message(args, message):

@@ -471,6 +471,17 @@ def test_controller_types_and_speed_blending_reach_the_command(ros, tmp_path, do
             if mode == "blend":   # tracks the commanded speed itself, not the nearest policy's
                 assert body["forward_speed"] == pytest.approx(speed, rel=0.03)
                 assert not any(math.isclose(body["forward_speed"], s) for s in LIB.speeds)
+                # a new speed while walking: its blend is solved beside the TOP answers, which go
+                # on with the law in force until it is ready (no TOP goes unanswered)
+                other = 0.5 * (LIB.by_v(1.0).equilibrium["forward_speed"] + LIB.by_v(1.5).equilibrium["forward_speed"])
+                seen = len(w.tops)
+                w.send_speed(other)
+                probe.wait_for(lambda: json.loads(w.active[-1].data)["commanded_speed"] == other, 60,
+                               "active_policy of the new blend", procs)
+                assert json.loads(w.active[-1].data)["forward_speed"] == pytest.approx(other, rel=0.03)
+                probe.wait_for(lambda: len(w.tops) >= seen + 4, 60, "4 TOPs after the new speed", procs)
+                probe.wait_for(lambda: {stamp_ns(t) for t in w.tops[:-1]} <= {stamp_ns(c) for c in w.cmds},
+                               30, "a command for every TOP but the last", procs)
             assert sim.stop() == 0 and ctl.stop() == 0
 
 

@@ -178,8 +178,7 @@ def cmd_claims(args):
 
 def cmd_compare(args):
     from .analysis.compare import compare, format_comparison
-    if check_model(args.model).name != "planar":
-        raise CliError(f"compare covers the planar walker; --model {args.model} is not supported")
+    check_model(args.model)
     print(format_comparison(compare(load_library(args.model, args.policies))))
     return 0
 

@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
 from geometry_msgs.msg import Twist
@@ -117,6 +119,11 @@ class DpControllerNode(Node):
         self._index = -1
         self._policy = None
         self._commanded = None
+        # a blend's equilibrium takes a Newton solve on the step map (about 1 s for the 2-D and 3-D
+        # walkers): it is solved on a worker thread while TOPs keep the law in force
+        self._solver = ThreadPoolExecutor(1, "blend") if mode == "blend" else None
+        self._switches = 0               # the latest cmd_vel's number: an older solve is dropped
+        self._lock = threading.Lock()
         self._open = self._wait_for == 0
         self._switch(float(initial_speed))
         if not self._open:
@@ -229,9 +236,31 @@ class DpControllerNode(Node):
                 f"policy v={choice.policy.v:g}: equilibrium {eq['forward_speed']:.3f} m/s, "
                 f"TOP pitch rate {eq['top_pitch_rate']:.3f} rad/s (commanded {speed:g} m/s)")
         self._index, self._commanded = choice.index, choice.commanded_speed
-        self._policy = self._laws.law_for(choice.index, choice.used_speed)
+        if self._solver is None or self._policy is None:    # instant, or the first law (at start)
+            self._use(self._laws.law_for(choice.index, choice.used_speed), choice.index, choice.commanded_speed)
+            return
+        with self._lock:
+            self._switches += 1
+            number = self._switches
+        job = self._solver.submit(self._laws.law_for, choice.index, choice.used_speed)
+        job.add_done_callback(partial(self._blend_solved, number, choice.index, choice.commanded_speed))
+
+    def _blend_solved(self, number: int, index: int, commanded, job) -> None:
+        """A blend solved on the worker thread: in force from the next TOP, unless a newer cmd_vel came."""
+        try:
+            law = job.result()
+        except Exception as e:  # noqa: BLE001 - a failed solve keeps the law in force, said once
+            self.get_logger().error(f"blend for cmd_vel {commanded} m/s failed ({e}); keeping the "
+                                    f"policy v={self._policy.v:g}")
+            return
+        with self._lock:
+            if number == self._switches:
+                self._use(law, index, commanded)
+
+    def _use(self, law, index: int, commanded) -> None:
+        self._policy = law
         if self._open:
-            self._publish_active()
+            self._pub_active.publish(String(data=active_policy_json(law, index, commanded)))
 
     def _warn(self, kind: str, text: str, period_s: float = 1.0) -> None:
         """A warning, at most once per ``period_s`` (wall) for each ``kind``."""
@@ -243,6 +272,11 @@ class DpControllerNode(Node):
     def _publish_active(self) -> None:
         self._pub_active.publish(String(data=active_policy_json(self._policy, self._index,
                                                                 self._commanded)))
+
+    def destroy_node(self) -> None:
+        if self._solver is not None:
+            self._solver.shutdown(wait=False, cancel_futures=True)
+        super().destroy_node()
 
 
 def main(args=None) -> int:
