@@ -176,7 +176,8 @@ def walk_with_law(ros, tmp_path, domain: int, model: str, params, speed: float, 
                              f"initial_speed:={speed!r}", *params) as ctl:
             procs = [sim, ctl]
             probe.wait_for(lambda: len(w.tops) >= tops, 180, f"{tops} TOPs from standing", procs)
-            probe.wait_for(lambda: raw_hips and raw_stamp_ns(raw_hips[-1]) >= stamp_ns(w.tops[tops - 1]), 60,
+            # the 1 kHz hip_state reaches the probe later than top, the more so on a loaded machine
+            probe.wait_for(lambda: raw_hips and raw_stamp_ns(raw_hips[-1]) >= stamp_ns(w.tops[tops - 1]), 180,
                            f"hip_state up to TOP {tops - 1}", procs)
             probe.node.destroy_subscription(hip_sub)
             st = w.last_status()
@@ -187,8 +188,16 @@ def walk_with_law(ros, tmp_path, domain: int, model: str, params, speed: float, 
     assert body["model"] == model and math.isclose(body["top_pitch_rate"], target)
     hips = deserialize_all(raw_hips, JointState)
     stamps = np.array([stamp_ns(m) for m in hips])
-    a, b = (stamp_ns(w.tops[i]) for i in (tops - 9, tops - 1))
-    ia, ib = (int(np.argmin(np.abs(stamps - t))) for t in (a, b))
+    # the hip at the TOPs of the last 8 steps that the probe has a hip_state within 1 ms of (a probe
+    # lagging the lockstep sim by more than the topic's depth misses some: keep-last)
+    near = []
+    for i in range(tops - 9, tops):
+        t = stamp_ns(w.tops[i])
+        j = int(np.argmin(np.abs(stamps - t)))
+        if abs(int(stamps[j]) - t) <= 1_000_000:
+            near.append(j)
+    assert len(near) >= 2 and stamps[near[-1]] - stamps[near[0]] > 1e9, (len(near), len(hips))
+    ia, ib = near[0], near[-1]
     measured = (joint(hips[ib], "hip_x") - joint(hips[ia], "hip_x")) / ((stamps[ib] - stamps[ia]) * 1e-9)
     return law, body, measured, w.tops[:tops]
 
