@@ -55,7 +55,7 @@ class Step:
     ankle_torque: float | None = None
     state: tuple = ()                 # the Poincare state the policies look up; () = (pitch_rate,)
     initial: tuple = ()               # the body's TOP state beyond the pitch rate, as its simulator
-                                      # takes it (torso angle and rate; roll and roll rate)
+                                      # takes it (torso angle and rate; roll and roll rate; swing leg)
     more_actions: dict = field(default_factory=dict)   # commanded beyond these two, by name
 
     def __post_init__(self):
@@ -279,7 +279,8 @@ class Run:
         if top.step == 0 and self.steps:
             raise DemoError("the simulator was reset during the run")
         self._by_stamp[top.stamp_ns] = len(self.steps)
-        initial = (top.torso_angle, top.torso_rate, top.roll, top.roll_rate)   # those it carries
+        initial = (top.torso_angle, top.torso_rate, top.roll, top.roll_rate,   # those it carries
+                   top.swing_angle, top.swing_rate)
         self.steps.append(Step(top.stamp_ns, top.pitch_rate, state=state,
                                initial=tuple(x for x in initial if x is not None)))
         self.last_progress = time.monotonic()
