@@ -125,6 +125,16 @@ def format_rows(rows, columns) -> str:
     return "\n".join(lines)
 
 
+def check_limits(limits, step_angle: float, max_step_angle: float) -> None:
+    """ValueError naming the first out-of-range value: ``limits`` are (name, value, lo, hi, unit)
+    closed ranges (1e-12 slack); the step angle's range (0, max) is open."""
+    for name, x, lo, hi, unit in limits:
+        if not lo - 1e-12 <= x <= hi + 1e-12:
+            raise ValueError(f"{name} = {x} is outside [{lo}, {hi}] {unit}")
+    if not 0.0 < step_angle < max_step_angle:
+        raise ValueError(f"step_angle = {step_angle} is outside (0, {max_step_angle}) rad")
+
+
 def step_json(model, names, state: dict, action: dict, params, extra=()) -> dict:
     """The ``walker_dp stepmap`` object of one ``model.step_map`` (``model``: a walker_sim.models module).
 

@@ -36,7 +36,7 @@ from ..dp import costs
 from ..dp.grid import Grid, tensor_product
 from ..dp.solver import TransitionTable
 from .base import (PAPER_VELOCITIES, STEP_COLUMN, TIME_SPEED_COLUMNS, TORQUE_COLUMN, V_COLUMNS, Problem,
-                   clip_actions, format_rows, planar_row, step_json)
+                   check_limits, clip_actions, format_rows, planar_row, step_json)
 from .base import axis as _axis
 from .planar import PAPER_PLANAR_EQUILIBRIA
 
@@ -278,11 +278,7 @@ def check_stepmap_input(state: dict, action: dict, params=None):
               ("swing_angle", state["swing_angle"], -p.max_swing_angle, p.max_swing_angle, "rad"),
               ("swing_rate", state["swing_rate"], -p.max_swing_rate, p.max_swing_rate, "rad/s"),
               ("ankle_torque", action["ankle_torque"], -p.max_ankle_torque, p.max_ankle_torque, "N m")]
-    for name, x, lo, hi, unit in limits:
-        if not lo - 1e-12 <= x <= hi + 1e-12:
-            raise ValueError(f"{name} = {x} is outside [{lo}, {hi}] {unit}")
-    if not 0.0 < action["step_angle"] < p.max_step_angle:
-        raise ValueError(f"step_angle = {action['step_angle']} is outside (0, {p.max_step_angle}) rad")
+    check_limits(limits, action["step_angle"], p.max_step_angle)
 
 
 def equilibrium_row(policy) -> dict:

@@ -49,7 +49,7 @@ from ..dp import costs
 from ..dp.grid import Grid, tensor_product
 from ..dp.solver import TransitionTable
 from .base import (PAPER_VELOCITIES, STEP_COLUMN, TIME_SPEED_COLUMNS, TORQUE_COLUMN, V_COLUMNS, Problem,
-                   clip_actions, format_rows, planar_row, step_json)
+                   check_limits, clip_actions, format_rows, planar_row, step_json)
 from .base import axis as _axis
 from .base import sym_axis as _sym_axis
 
@@ -421,11 +421,7 @@ def check_stepmap_input(state: dict, action: dict, params=None):
               ("roll_rate", state["roll_rate"], -p.max_roll_rate, p.max_roll_rate, "rad/s"),
               ("step_roll", action["step_roll"], -p.max_step_roll, p.max_step_roll, "rad"),
               ("ankle_torque", action["ankle_torque"], -p.max_ankle_torque, p.max_ankle_torque, "N m")]
-    for name, x, lo, hi, unit in limits:
-        if not lo - 1e-12 <= x <= hi + 1e-12:
-            raise ValueError(f"{name} = {x} is outside [{lo}, {hi}] {unit}")
-    if not 0.0 < action["step_angle"] < p.max_step_angle:
-        raise ValueError(f"step_angle = {action['step_angle']} is outside (0, {p.max_step_angle}) rad")
+    check_limits(limits, action["step_angle"], p.max_step_angle)
 
 
 def equilibrium_row(policy) -> dict:
