@@ -14,7 +14,7 @@ import math
 from sensor_msgs.msg import JointState
 
 from ros_procs import deserialize_all, joint, stamp_ns
-from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_proc  # noqa: F401
+from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_proc, switch_top  # noqa: F401
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 from walker_sim import walkers
@@ -27,20 +27,6 @@ FIELDS = walkers.ros_fields(MODEL)
 
 def top_state(top) -> tuple:
     return (joint(top, "stance_pitch", "velocity"), joint(top, "hip_pitch"), joint(top, "hip_pitch", "velocity"))
-
-
-def switch_top(w: Walker, policy, after: int) -> int | None:
-    """Index of the first TOP (from ``after``) answered with ``policy``'s actions at that TOP's state."""
-    by_stamp = {stamp_ns(c): c for c in w.cmds}
-    for i in range(after, len(w.tops)):
-        c = by_stamp.get(stamp_ns(w.tops[i]))
-        if c is None:
-            continue
-        want = policy.action(*top_state(w.tops[i]))
-        got = (joint(c, "hip_pitch"), joint(c, "stance_pitch", "effort"))
-        if all(math.isclose(a, b, abs_tol=1e-12) for a, b in zip(want, got)):
-            return i
-    return None
 
 
 def test_leg_mass_walker_settles_on_commanded_speeds_across_processes(ros, tmp_path):
@@ -61,8 +47,8 @@ def test_leg_mass_walker_settles_on_commanded_speeds_across_processes(ros, tmp_p
                 f"TOP rates {w.rates()[:19]} vs {first.equilibrium['top_pitch_rate']:.3f}"
             seen = len(w.tops)
             w.send_speed(second.equilibrium["forward_speed"])
-            probe.wait_for(lambda: switch_top(w, second, seen) is not None, 30, "the switch to v=5", procs)
-            s = switch_top(w, second, seen)
+            probe.wait_for(lambda: switch_top(w, second, seen, top_state) is not None, 30, "the switch to v=5", procs)
+            s = switch_top(w, second, seen, top_state)
             probe.wait_for(lambda: len(w.tops) >= s + 19, 90, "19 TOPs after the switch", procs)
             target = second.equilibrium["top_pitch_rate"]
             assert settled_within(w.rates(), s, target, steps=15), \

@@ -184,14 +184,15 @@ def controller_proc(env, tmp_path, *params, ns=None, log="walker_dp_controller.l
     return Proc(argv, env, tmp_path / log)
 
 
-def switch_top(w: Walker, policy, after: int) -> int | None:
-    """Index of the first TOP (from ``after``) answered with ``policy``'s actions."""
+def switch_top(w: Walker, policy, after: int, state=lambda top: (joint(top, "stance_pitch", "velocity"),)):
+    """Index of the first TOP (from ``after``) answered with ``policy``'s step angle and torque at
+    that TOP's ``state(top)`` (default: the planar walker's pitch rate)."""
     by_stamp = {stamp_ns(c): c for c in w.cmds}
     for i in range(after, len(w.tops)):
         c = by_stamp.get(stamp_ns(w.tops[i]))
         if c is None:
             continue
-        phi, tau = policy.action(joint(w.tops[i], "stance_pitch", "velocity"))
+        phi, tau = policy.action(*state(w.tops[i]))[:2]
         if math.isclose(joint(c, "hip_pitch"), phi, abs_tol=1e-12) and \
                 math.isclose(joint(c, "stance_pitch", "effort"), tau, abs_tol=1e-12):
             return i
