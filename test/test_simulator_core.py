@@ -56,8 +56,8 @@ def test_extra_state_by_position_or_initial_keyword():
         TorsoSimulator(terrain=object())            # terrain is the planar walker's
     with pytest.raises(TypeError):
         Simulator().set_action(0.4, 0.0, 0.1)       # the planar walker has no third action
-    with pytest.raises(ValueError, match="the walker with a torso"):
-        TorsoSimulator().request_stop(0.4, 0.0, lambda th, om: 0.0)
+    with pytest.raises(ValueError, match="the walker with roll"):
+        RollSimulator().request_stop(0.4, 0.0, lambda th, om: 0.0)   # the torso stands (test_standing_torso)
 
 
 def test_rk4_is_fourth_order_on_a_linear_oscillator():

@@ -106,12 +106,18 @@ def cmd_solve(args):
 
 
 def cmd_solve_stand(args):
-    from .standing import StandingSpec, design_standing_law, save_standing_law
+    from .standing import design_standing_law, save_standing_law, spec_class
     import time
+    body = walkers.body_of(args.model)
+    try:
+        spec = spec_class(body)()
+    except ValueError as e:
+        raise CliError(f"{e}; stopping and standing are designed for those bodies only") from None
     t0 = time.perf_counter()
-    table = design_standing_law(StandingSpec())
+    table = design_standing_law(spec)
     save_standing_law(table, args.out)
-    print(f"standing law: {time.perf_counter() - t0:.2f} s "
+    shape = " x ".join(str(a.size) for a in table.state_axes)
+    print(f"standing law ({spec.model}, {shape} grid): {time.perf_counter() - t0:.2f} s "
           f"({table.metadata['solver']['iterations']} policy iterations); wrote {args.out}")
     return 0
 
@@ -284,8 +290,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "table (how the shipped torso and torso_vertical sets are made)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    ss = command("solve-stand", cmd_solve_stand, "solve the 1 ms standing law (planar walker) and write it")
-    ss.add_argument("--out", required=True, help="output directory (shipped: policies/planar_stand)")
+    ss = command("solve-stand", cmd_solve_stand, "solve the 1 ms standing law (planar or torso walker) "
+                 "and write it")
+    ss.add_argument("--model", choices=("planar", "torso"), default="planar",
+                    help="the walker that stands (default planar; torso: the 4-D law with the torso servo)")
+    ss.add_argument("--out", required=True, help="output directory (shipped: policies/planar_stand, "
+                                                 "policies/torso_stand)")
 
     e = command("equilibria", cmd_equilibria, "closed-loop equilibria of the policies", model_arg, policies_arg)
     e.add_argument("--json", action="store_true", help="print a JSON list")

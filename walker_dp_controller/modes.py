@@ -10,8 +10,13 @@ messages.  Modes:
 * ``standing``: the stopping step went out; the simulator stands on the 1 ms
   standing law until a non-zero cmd_vel sends the start command.
 
-Only walkers with a standing law (``can_stand``) stop; for the others a
-cmd_vel of 0 is a request for the slowest policy (with a warning).
+Only walkers with a standing law (``can_stand``: the planar walker and the
+walker with a torso, both torso variants) stop; for the others a cmd_vel of
+0 is a request for the slowest policy, with the warning
+:attr:`ModeMachine.CANNOT_STAND`.  The roll walker cannot stand on its point
+foot: with no roll torque its roll about upright is an unactuated inverted
+pendulum (``docs/roll_model.md``, "Standing"); it keeps walking at its slowest
+policy, whose roll stays bounded because every step re-places the foot.
 """
 from __future__ import annotations
 
@@ -33,6 +38,11 @@ class SpeedDecision:
 
 class ModeMachine:
     """The mode (``walk``, ``stopping``, ``standing``) and its transitions."""
+
+    #: what the node logs for a cmd_vel of 0 when the walker cannot stand
+    CANNOT_STAND = ("no standing law for this walker (the roll walker cannot stand on its point foot "
+                    "without a roll torque: docs/roll_model.md, \"Standing\"); cmd_vel 0 walks at the "
+                    "slowest policy")
 
     def __init__(self, can_stand: bool):
         self.can_stand = can_stand

@@ -70,7 +70,8 @@ class DpControllerNode(Node):
                      "closest; blend = mix the two bracketing policies to track any speed in range "
                      "(dp only)", choices=SPEED_MODES)
         stand_dir = param("stand_policy_dir", "", "directory of the 1 ms standing law (cmd_vel 0 "
-                          "= stop and stand); empty = the shipped policies/planar_stand")
+                          "= stop and stand); empty = the shipped policies/planar_stand (planar) or "
+                          "policies/torso_stand (torso, torso-vertical)")
         self._wait_for = param("wait_for_subscribers", 0, "publish nothing (TOPs wait) until this "
                                "many other nodes each subscribe to both step_command and "
                                "active_policy (a recorder, a monitor), so that they get every "
@@ -94,14 +95,14 @@ class DpControllerNode(Node):
             raise ConfigError(str(e)) from None
         self.get_logger().info(f"controller_type {kind}, speed_mode {mode}")
 
-        self._stand = None               # the standing law: only a body that can stand (planar)
-        if simulator_class(walkers.body_of(self.model)).hooks_class.can_stand:
+        self._stand = None               # the standing law: only a body that can stand (planar, torso)
+        body = walkers.body_of(self.model)
+        if simulator_class(body).hooks_class.can_stand:
             from .standing import load_standing_law
-            self._stand = load_standing_law(stand_dir or None)   # PolicyFileError: refused at start
+            self._stand = load_standing_law(stand_dir or None, body=body)   # PolicyFileError: refused at start
         self.modes = ModeMachine(can_stand=self._stand is not None)
         if self._stand is None:
-            self.get_logger().info(f"model {self.model}: stopping and standing are for the planar walker "
-                                   f"only; cmd_vel 0 walks at the slowest policy")
+            self.get_logger().info(f"model {self.model}: {ModeMachine.CANNOT_STAND}")
         self._pub_cmd = self.create_publisher(JointState, "step_command", qos_profile("step_command"))
         if self._stand is not None:
             self._pub_stand = self.create_publisher(Float64MultiArray, "stand_law",
@@ -170,14 +171,18 @@ class DpControllerNode(Node):
         stand = None
         if self.modes.wants_stopping_step:
             from .standing import stopping_step
-            stand = stopping_step(top.pitch_rate, self._stand)
+            start = (top.pitch_rate,) + ((top.torso_angle, top.torso_rate or 0.0)
+                                         if top.torso_angle is not None else ())
+            stand = stopping_step(start, self._stand)
         answer = self.modes.on_top(stand is not None)
         if answer == "stand":
-            names, pos, eff = wire.step_command_values(stand[0], stand[1], top.step)
+            target = stand[2] if len(stand) > 3 else 0.0
+            names, pos, eff = wire.step_command_values(stand[0], stand[1], top.step, target)
             names, pos, eff = list(names) + ["stand"], pos + [1.0], eff + [0.0]
             self.get_logger().info(f"stopping step at TOP {top.step} ({top.pitch_rate:.3f} rad/s): "
-                                   f"step angle {stand[0]:.2f} rad, torque {stand[1]:+.2f} N m; "
-                                   f"then standing")
+                                   f"step angle {stand[0]:.2f} rad, torque {stand[1]:+.2f} N m"
+                                   + (f", torso target {target:+.2f} rad" if len(stand) > 3 else "")
+                                   + "; then standing")
         else:
             # walking, or stopping but no single step reaches the standing basin: walk slowest
             law = self._laws.law_for(0, self.library.speed_range[0]) if answer == "slowest" \
@@ -197,9 +202,8 @@ class DpControllerNode(Node):
         if act.stop:
             self.get_logger().info("cmd_vel 0: stopping at the next TOP, then standing")
         if act.cannot_stand:
-            self.get_logger().warning(
-                f"cmd_vel 0: stopping and standing is for the planar walker only; "
-                f"walking at the slowest {self.model} policy", throttle_duration_sec=1.0)
+            self.get_logger().warning(f"cmd_vel 0: model {self.model}: {ModeMachine.CANNOT_STAND}",
+                                      throttle_duration_sec=1.0)
         if act.start:
             names, pos, eff = wire.start_command_values()
             m = JointState(name=names, position=pos, effort=eff)
@@ -210,9 +214,11 @@ class DpControllerNode(Node):
             self._switch(speed)
 
     def _publish_stand_law(self) -> None:
-        table = self._stand.table
-        th, om = table.state_axes
-        dims, offset, data = wire.stand_law_values(th, om, table.actions["ankle_torque"].reshape(-1))
+        law = self._stand
+        table = law.table
+        dims, offset, data = wire.stand_law_values(
+            table.state_axes, [table.actions[n].reshape(-1) for n in law.spec.action_names],
+            law.spec.grid_names, law.transform)
         m = Float64MultiArray()
         m.layout.dim = [MultiArrayDimension(label=n, size=int(sz), stride=int(st)) for n, sz, st in dims]
         m.layout.data_offset = offset

@@ -1,12 +1,24 @@
-"""Stopping and standing: a time-resolved DP on (stance pitch, pitch rate) at 1 ms.
+"""Stopping and standing: a time-resolved DP at 1 ms, one design for every walker that stands.
 
 The paper cannot stop: TOP events become rare and the ankle torque must act at
 millisecond bandwidth (Section VI).  Following its own proposal, this module
-designs a standing controller by dynamic programming on the time-resolved
-state ``(theta, omega)`` with a 1 ms step, and a stopping step on the
-Poincare section that lands the walker inside that controller's basin.
+designs a standing controller by dynamic programming on the walker's
+time-resolved state with a 1 ms step, and a stopping step on the Poincare
+section that lands the walker inside that controller's basin.
 
-Standing law:
+What differs between walkers is a *standing spec* (the standing hooks of the
+walker): its time-resolved state and actions, the grid (over the state itself
+or over fixed linear coordinates ``z = T x`` of it), the 1 ms tick, the cost
+and the candidate stopping steps from a TOP.  :class:`StandingSpec` here is
+the planar walker's; the walker with a torso's is
+:class:`walker_dp_controller.problems.torso.TorsoStandingSpec`
+(``docs/torso_model.md``, "Stopping and standing").  The design
+(:func:`design_standing_law`), the law (:class:`StandingLaw`, the simulator's
+:class:`walker_sim.standing_table.StandTable` plus the cost-to-go), the
+stopping step (:func:`stopping_step`) and the offline walk -> stop -> stand ->
+walk run (:func:`run_walk_stop_stand`) are one implementation for all.
+
+Planar standing law:
     state  theta in [-0.5, 0.5] rad, omega in [-1.5, 2.5] rad/s (201 x 201),
     action ankle torque tau in [-1, 1] N m (41 values), held for 1 ms,
     cost   dt (100 theta^2 + 10 omega^2 + tau^2) per step, discount 0.999 per
@@ -16,26 +28,76 @@ held with the ankle alone; the DP finds that band (and its nonlinear shape)
 by itself.
 
 Stopping step (at a TOP, one step of the Poincare model): the step angle and
-torque whose post-impact state ``(-phi/2, omega+)`` has the lowest standing
-cost-to-go; after that touchdown the standing law runs every 1 ms.
+torque (and the walker's third action) whose post-impact state has the
+lowest standing cost-to-go; after that touchdown the standing law runs every
+1 ms.
 """
 from __future__ import annotations
 
+import importlib
 from dataclasses import asdict, dataclass
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from walker_sim.models import planar
-from walker_sim.standing_table import TorqueTable
+from walker_sim.standing_table import StandTable
 from .dp.grid import Grid
-from .dp.solver import SolverOptions, build_table, solve
+from .dp.solver import SolverOptions, _masked_cost, build_table, improved, q_values, solve
 from .policy import PolicyTable
 
 STAND_MODEL = "planar_stand"
 
+#: The standing spec of each body that stands (its policy model is ``<body>_stand``).
+STAND_SPECS = {"planar": "walker_dp_controller.standing:StandingSpec",
+               "torso": "walker_dp_controller.problems.torso:TorsoStandingSpec"}
+
+
+def spec_class(body: str) -> type:
+    """The standing spec class of a simulated body; ValueError if it cannot stand."""
+    if body not in STAND_SPECS:
+        raise ValueError(f"no standing law for model {body!r}; the walkers that stand: "
+                         f"{', '.join(STAND_SPECS)}")
+    module, name = STAND_SPECS[body].split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def _spec_from_metadata(meta: dict):
+    body = str(meta.get("model", "")).removesuffix("_stand")
+    cls = spec_class(body)
+    fields = {k: tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v
+              for k, v in meta.get("standing", {}).items() if k in cls.__dataclass_fields__}
+    return cls(**fields)
+
+
+def rk4_tick(acc, x, h):
+    """One RK4 step of ``h`` of ``q'' = acc(q, q')`` on state arrays ``x = (q..., q'...)`` (vectorised).
+
+    ``x`` is a tuple of the coordinates then their rates; ``acc(q, qd)`` returns
+    the accelerations as a tuple.
+    """
+    n = len(x) // 2
+    q, v = x[:n], x[n:]
+    a1 = acc(q, v)
+    q2 = tuple(qi + 0.5 * h * vi for qi, vi in zip(q, v))
+    v2 = tuple(vi + 0.5 * h * ai for vi, ai in zip(v, a1))
+    a2 = acc(q2, v2)
+    q3 = tuple(qi + 0.5 * h * vi for qi, vi in zip(q, v2))
+    v3 = tuple(vi + 0.5 * h * ai for vi, ai in zip(v, a2))
+    a3 = acc(q3, v3)
+    q4 = tuple(qi + h * vi for qi, vi in zip(q, v3))
+    v4 = tuple(vi + h * ai for vi, ai in zip(v, a3))
+    a4 = acc(q4, v4)
+    h6 = h / 6.0
+    return (tuple(qi + h6 * (vi + 2.0 * (b + c) + d) for qi, vi, b, c, d in zip(q, v, v2, v3, v4))
+            + tuple(vi + h6 * (ai + 2.0 * (b + c) + d) for vi, ai, b, c, d in zip(v, a1, a2, a3, a4)))
+
 
 @dataclass(frozen=True)
 class StandingSpec:
+    """The planar walker's standing DP: state (theta, omega), action the ankle torque."""
+
     theta_range: tuple = (-0.5, 0.5)   # rad
     omega_range: tuple = (-1.5, 2.5)   # rad/s
     n_theta: int = 201
@@ -45,12 +107,65 @@ class StandingSpec:
     weights: tuple = (100.0, 10.0, 1.0)  # theta^2, omega^2, tau^2
     fail_cost: float = 1e3
 
+    body = "planar"
+    model = STAND_MODEL
+    #: the time-resolved state the law is called on (the simulator hooks' ``stand_actions`` order)
+    state_names = ("stance_pitch", "stance_pitch_rate")
+    grid_names = state_names           # the grid is on the state itself
+    action_names = ("ankle_torque",)
+    evaluation = "direct"              # policy evaluation by a sparse LU (40 401 states)
+
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
+    @staticmethod
+    def params_type():
+        return planar.PlanarParams()
+
+    def grid_axes(self, p) -> list:
+        return [np.linspace(*self.theta_range, self.n_theta), np.linspace(*self.omega_range, self.n_omega)]
+
+    def transform(self, p):
+        return None
+
+    def action_axes(self, p) -> tuple:
+        n_tau = int(round(2 * p.max_ankle_torque / self.torque_step))
+        return (np.linspace(-p.max_ankle_torque, p.max_ankle_torque, n_tau + 1),)
+
+    def limits(self, p) -> tuple:
+        return (p.max_ankle_torque,)
+
+    def tick(self, x, u, p) -> tuple:
+        return stance_tick(x[0], x[1], u[0], p)
+
+    def cost(self, x, u, p):
+        wt, ww, wu = self.weights
+        return p.dt * (wt * x[0] ** 2 + ww * x[1] ** 2 + wu * u[0] ** 2)
+
+    def top_state(self, sim) -> tuple:
+        """What the stopping step starts from: the TOP pitch rate."""
+        return (sim.last_top_rate,)
+
+    def landings(self, top, p, step_angles=np.arange(0.02, 0.99, 0.01), torques=np.linspace(-1, 1, 41)):
+        """Candidate stopping steps from TOP state ``top`` = (pitch_rate,).
+
+        Returns (actions (N, 2): step angle, torque; post-impact states (N, 2); ok (N,)).
+        Phase 1 of the Poincare model with the held torque must not stall;
+        phase 2 may stall or overshoot: the standing law takes over at touchdown.
+        """
+        pitch_rate = float(np.ravel(top)[0])
+        phi, tau = np.meshgrid(step_angles, torques, indexing="ij")
+        a = 0.5 * phi
+        e1 = planar.speed_squared(pitch_rate, tau, a, p)
+        r = planar.step_map(pitch_rate, phi, tau, p, with_time=False)
+        ok = (r.reason != planar.FELL_BACK) & (r.reason != planar.INVALID)
+        th_p, om_p = planar.impact(a, np.sqrt(np.maximum(e1, 0.0)), phi)
+        return (np.stack([phi.ravel(), tau.ravel()], axis=1),
+                np.stack([np.broadcast_to(th_p, phi.shape).ravel(), om_p.ravel()], axis=1), ok.ravel())
+
 
 def stance_tick(theta, omega, tau, p: planar.PlanarParams = planar.PlanarParams()):
-    """One RK4 step of ``p.dt`` of the stance dynamics with a held torque (vectorised)."""
+    """One RK4 step of ``p.dt`` of the planar stance dynamics with a held torque (vectorised)."""
     h = p.dt
 
     def acc(th):
@@ -64,32 +179,82 @@ def stance_tick(theta, omega, tau, p: planar.PlanarParams = planar.PlanarParams(
             omega + h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4))
 
 
-def design_standing_law(spec: StandingSpec = StandingSpec(), p: planar.PlanarParams = planar.PlanarParams()):
-    """Solve the 1 ms standing DP; returns a PolicyTable with action ``ankle_torque``."""
-    th = np.linspace(*spec.theta_range, spec.n_theta)
-    om = np.linspace(*spec.omega_range, spec.n_omega)
-    grid = Grid([th, om])
-    n_tau = int(round(2 * p.max_ankle_torque / spec.torque_step))
-    taus = np.linspace(-p.max_ankle_torque, p.max_ankle_torque, n_tau + 1)
+def _policy_iteration_krylov(table, cost, options: SolverOptions, rtol: float = 1e-9):
+    """Howard policy iteration with each policy evaluated by BiCGSTAB from the last values.
+
+    The same Bellman equation as :func:`walker_dp_controller.dp.solver.policy_iteration`;
+    a sparse LU of a 4-D grid's (I - gamma P) fills in far beyond memory, the
+    Krylov solve does not.  Returns (V, policy, iterations).
+    """
+    cost = _masked_cost(table, cost)
+    S = table.n_states
+    rows = np.arange(S)
+    eye = sp.identity(S, format="csr")
+
+    def evaluate(policy, v0):
+        idx, w = table.index[rows, policy], table.weight[rows, policy]
+        c = np.where(table.failed[rows, policy], options.fail_cost, cost[rows, policy])
+        P = sp.csr_matrix((w.ravel(), (np.repeat(rows, idx.shape[1]), idx.ravel())), shape=(S, S))
+        v, info = spla.bicgstab(eye - options.discount * P, c, x0=v0, rtol=rtol, atol=0.0, maxiter=20000)
+        if info != 0:
+            raise RuntimeError(f"standing DP: policy evaluation did not converge (BiCGSTAB info {info})")
+        return v
+
+    policy = np.argmin(np.where(table.failed, options.fail_cost, cost), axis=1)
+    values = evaluate(policy, None)
+    for k in range(1, options.max_iter + 1):
+        new = improved(q_values(table, cost, values, options), policy)
+        if new is None:
+            break
+        policy = new
+        values = evaluate(policy, values)
+    return values, policy, k
+
+
+def design_standing_law(spec=StandingSpec(), p=None) -> PolicyTable:
+    """Solve the 1 ms standing DP of ``spec``'s walker; returns a PolicyTable of its actions."""
+    p = spec.params_type() if p is None else p
+    axes = spec.grid_axes(p)
+    grid = Grid(axes)
+    T = spec.transform(p)
+    Tinv = None if T is None else np.linalg.inv(T)
+    d = len(axes)
+
+    def to_x(z):
+        x = z if T is None else z @ Tinv.T
+        return tuple(x[..., i] for i in range(d))
 
     def step(states, actions):
-        x, w = stance_tick(states[..., 0], states[..., 1], actions[..., 0], p)
-        out = (x < th[0]) | (x > th[-1]) | (w < om[0]) | (w > om[-1])
-        return np.stack([x, w], axis=-1), np.full(x.shape, p.dt), out.astype(np.int8)
+        x = to_x(states)
+        u = tuple(actions[..., i] for i in range(actions.shape[-1]))
+        y = np.stack(spec.tick(x, u, p), axis=-1)
+        z = y if T is None else y @ T.T
+        out = np.zeros(z.shape[:-1], dtype=bool)
+        for i, a in enumerate(axes):
+            out |= (z[..., i] < a[0]) | (z[..., i] > a[-1])
+        return z, np.full(out.shape, p.dt), out.astype(np.int8)
 
-    table = build_table(step, grid, ("ankle_torque",), (taus,), chunk=4096)
-    X = grid.points()
-    wt, ww, wu = spec.weights
-    cost = p.dt * (wt * X[:, :1] ** 2 + ww * X[:, 1:2] ** 2 + wu * taus[None, :] ** 2)
+    table = build_table(step, grid, spec.action_names, spec.action_axes(p), chunk=4096)
+    x = to_x(grid.points())
+    u = tuple(table.actions[:, i] for i in range(table.actions.shape[1]))
+    cost = spec.cost(tuple(c[:, None] for c in x), tuple(c[None, :] for c in u), p)
     cost = np.broadcast_to(cost, table.failed.shape)
     opts = SolverOptions(discount=spec.discount, fail_cost=spec.fail_cost)
-    values, policy, iters = solve(table, cost, opts)
-    return PolicyTable(STAND_MODEL, 0.0, ("stance_pitch", "stance_pitch_rate"), (th, om),
-                       ("ankle_torque",), {"ankle_torque": taus[policy]}, values,
-                       metadata={"params": p.to_dict(), "standing": spec.to_dict(),
-                                 "solver": {"method": opts.method, "iterations": int(iters)},
-                                 "discount": spec.discount,
-                                 "equilibrium": {"forward_speed": 0.0, "top_pitch_rate": 0.0}})
+    if spec.evaluation == "direct":
+        values, policy, iters = solve(table, cost, opts)
+        method = opts.method
+    else:
+        values, policy, iters = _policy_iteration_krylov(table, cost, opts)
+        method = "policy_iteration (BiCGSTAB evaluation)"
+    meta = {"params": p.to_dict(), "standing": spec.to_dict(),
+            "solver": {"method": method, "iterations": int(iters)},
+            "discount": spec.discount,
+            "equilibrium": {"forward_speed": 0.0, "top_pitch_rate": 0.0}}
+    if T is not None:
+        meta["transform"] = {"state": list(spec.state_names), "matrix": np.asarray(T).tolist()}
+    return PolicyTable(spec.model, 0.0, spec.grid_names, axes, spec.action_names,
+                       {n: table.actions[policy, i] for i, n in enumerate(spec.action_names)}, values,
+                       metadata=meta)
 
 
 def save_standing_law(table: PolicyTable, directory) -> None:
@@ -98,67 +263,80 @@ def save_standing_law(table: PolicyTable, directory) -> None:
     save_library([table], directory)
 
 
-def load_standing_law(directory=None, p: planar.PlanarParams = planar.PlanarParams()) -> "StandingLaw":
-    """The shipped (or given) standing law, verified like every policy file."""
+def load_standing_law(directory=None, p=None, body: str = "planar") -> "StandingLaw":
+    """The shipped standing law of ``body`` (or the one in ``directory``), verified like every policy file."""
     from .paths import default_policy_dir
     from .policy import PolicyFileError, PolicyLibrary
-    lib = PolicyLibrary.load(directory or default_policy_dir(STAND_MODEL))
+    spec_class(body)
+    where = directory or default_policy_dir(f"{body}_stand")
+    lib = PolicyLibrary.load(where)
     table = lib.policies[0]
-    if table.model != STAND_MODEL or table.action_names != ("ankle_torque",):
-        raise PolicyFileError(directory or default_policy_dir(STAND_MODEL),
-                              f"not a standing law (model {table.model!r})")
+    cls = spec_class(body)
+    if table.model != cls.model or table.action_names != cls.action_names:
+        raise PolicyFileError(where, f"not a standing law of model {body!r} (model {table.model!r}, "
+                                     f"actions {list(table.action_names)})")
     return StandingLaw(table, p)
 
 
-class StandingLaw(TorqueTable):
-    """1 ms ankle-torque law from a standing PolicyTable (interpolated, saturated).
+class StandingLaw(StandTable):
+    """The 1 ms standing law from a standing PolicyTable (interpolated, saturated).
 
-    The 1 ms lookup is :class:`walker_sim.standing_table.TorqueTable`'s; this
-    adds the cost-to-go (:meth:`value`, :meth:`contains`) the stopping step scores with.
+    The 1 ms lookup is :class:`walker_sim.standing_table.StandTable`'s (the
+    planar law returns the torque as a float, the torso's a tuple); this adds
+    the spec, the cost-to-go (:meth:`value`, :meth:`contains`) that the
+    stopping step scores with.
     """
 
-    def __init__(self, table: PolicyTable, p: planar.PlanarParams = planar.PlanarParams()):
-        th, om = table.state_axes
-        super().__init__(th, om, table.actions["ankle_torque"], p.max_ankle_torque)
+    def __init__(self, table: PolicyTable, p=None):
+        self.spec = _spec_from_metadata(table.metadata)
+        self.params = self.spec.params_type() if p is None else p
+        tr = table.metadata.get("transform")
+        T = None if tr is None else np.asarray(tr["matrix"], float)
+        super().__init__(table.state_axes, [table.actions[n] for n in self.spec.action_names],
+                         self.spec.limits(self.params), T)
         self.table = table
-        self.params = p
         self._grid = table.grid
         self._value = table.value.reshape(-1)
         self.fail_cost = float(table.metadata.get("standing", {}).get("fail_cost", 1e3))
 
-    def value(self, theta, omega):
-        pts = np.stack(np.broadcast_arrays(np.asarray(theta, float), np.asarray(omega, float)), axis=-1)
-        return self._grid.interpolate(self._value, pts)
+    def __call__(self, *x):
+        out = super().__call__(*x)
+        return out[0] if len(out) == 1 else out
 
-    def contains(self, theta, omega) -> np.ndarray:
+    def _z(self, x):
+        pts = np.stack(np.broadcast_arrays(*(np.asarray(c, float) for c in x)), axis=-1)
+        return pts if self.transform is None else pts @ self.transform.T
+
+    def value(self, *x):
+        """Cost-to-go at the time-resolved state(s) ``x`` (arrays broadcast)."""
+        return self._grid.interpolate(self._value, self._z(x))
+
+    def contains(self, *x) -> np.ndarray:
         """True where the state is inside the grid and its cost-to-go is well below a fall."""
-        th, om = self.table.state_axes
-        theta, omega = np.asarray(theta, float), np.asarray(omega, float)
-        inside = (theta >= th[0]) & (theta <= th[-1]) & (omega >= om[0]) & (omega <= om[-1])
-        return inside & (self.value(theta, omega) < 0.1 * self.fail_cost)
+        z = self._z(x)
+        inside = np.ones(z.shape[:-1], dtype=bool)
+        for i, a in enumerate(self.table.state_axes):
+            inside &= (z[..., i] >= a[0]) & (z[..., i] <= a[-1])
+        return inside & (self._grid.interpolate(self._value, z) < 0.1 * self.fail_cost)
 
 
-def stopping_step(pitch_rate: float, law: StandingLaw, p: planar.PlanarParams = planar.PlanarParams(),
-                  step_angles=np.arange(0.02, 0.99, 0.01), torques=np.linspace(-1, 1, 41)):
-    """(step_angle, ankle_torque, post-impact value) of the best stopping step from a TOP.
+def stopping_step(top, law: StandingLaw, p=None, **candidates):
+    """``(step_angle, ankle_torque[, third action], post-impact value)`` of the best stopping step.
 
-    Phase 1 of the Poincare model with the held torque, then the impact; the
-    post-impact state ``(-phi/2, omega+)`` is scored by the standing value.
+    ``top`` is the TOP state the stopping step starts from: the planar
+    walker's pitch rate (a float), the torso's ``(pitch_rate, torso_angle,
+    torso_rate)``.  One step of the Poincare model per candidate action (the
+    spec's ``landings``), its post-impact state scored by the standing value.
     Returns None if no step lands in the standing basin (walk slower first).
     """
-    phi, tau = np.meshgrid(step_angles, torques, indexing="ij")
-    a = 0.5 * phi
-    e1 = planar.speed_squared(pitch_rate, tau, a, p)
-    # phase 1 must not stall: same test as the step map
-    r = planar.step_map(pitch_rate, phi, tau, p, with_time=False)
-    # phase 2 may stall or overshoot: the standing law takes over at touchdown
-    ok_phase1 = (r.reason != planar.FELL_BACK) & (r.reason != planar.INVALID)
-    th_p, om_p = planar.impact(a, np.sqrt(np.maximum(e1, 0.0)), phi)
-    v = np.where(ok_phase1 & law.contains(th_p, om_p), law.value(th_p, om_p), np.inf)
-    k = np.unravel_index(np.argmin(v), v.shape)
+    p = law.params if p is None else p
+    actions, states, ok = law.spec.landings(np.atleast_1d(np.asarray(top, float)), p, **candidates)
+    cols = tuple(states[:, i] for i in range(states.shape[1]))
+    v = np.where(ok & law.contains(*cols), law.value(*cols), np.inf)
+    k = int(np.argmin(v))
     if not np.isfinite(v[k]):
         return None
-    return float(phi[k]), float(tau[k]), float(v[k])
+    return tuple(float(a) for a in actions[k]) + (float(v[k]),)
 
 
 @dataclass
@@ -176,24 +354,33 @@ class StopStandRun:
     resume_time: float       # s
     fell: bool
     fall_reason: str
+    extra: np.ndarray = None  # the walker's second coordinate and rate every tick (torso: psi, nu), (n, 2)
 
 
 MODE_CODE = {"walk": 0, "stopping": 1, "stand": 2}
 REST_TOL = 0.02
 
 
+def _policy_state(sim) -> tuple:
+    """The Poincare state a walking policy looks up at the latest TOP (pitch rate, then the TOP extras)."""
+    top = sim.hooks.top_name
+    return (sim.last_top_rate,) + ((getattr(sim, top)[0],) if top else ())
+
+
 def run_walk_stop_stand(walk_policy, law: StandingLaw, resume_policy=None, slow_policy=None,
-                        walk_for=5.0, stand_for=60.0, walk_again=10.0, record_every=1,
-                        p: planar.PlanarParams = planar.PlanarParams()) -> StopStandRun:
+                        walk_for=5.0, stand_for=60.0, walk_again=10.0, record_every=1, p=None,
+                        rest_tol: float = REST_TOL) -> StopStandRun:
     """Walk with ``walk_policy`` from standing, stop at the first TOP after ``walk_for`` s,
     stand for ``stand_for`` s after coming to rest, then walk with ``resume_policy``.
 
     If no single step reaches the standing basin, the walker first walks with
-    ``slow_policy`` (the library's slowest) until one does.
+    ``slow_policy`` (the library's slowest) until one does.  The simulator is
+    the law's body's.  At rest: ``|theta| < rest_tol`` and ``|omega| < rest_tol``.
     """
-    from walker_sim.simulator import Simulator
-    sim = Simulator(p)
-    sim.set_action(*walk_policy.action(0.0))
+    from walker_sim.simulator import simulator_class
+    p = law.params if p is None else p
+    sim = simulator_class(law.spec.body)(p)
+    sim.set_action(*walk_policy.action(*_policy_state(sim)))
     active = walk_policy
     log, tops = [], []
     stop_t = rest_t = resume_t = float("nan")
@@ -204,24 +391,26 @@ def run_walk_stop_stand(walk_policy, law: StandingLaw, resume_policy=None, slow_
             if ev.kind != "top":
                 continue
             if np.isnan(stop_t) and sim.time >= walk_for:
-                st = stopping_step(ev.pitch_rate, law, p)
+                st = stopping_step(law.spec.top_state(sim), law, p)
                 if st is None:
                     active = slow_policy or active
-                    sim.set_action(*active.action(ev.pitch_rate))
+                    sim.set_action(*active.action(*_policy_state(sim)))
                 else:
                     stop_t = sim.time
-                    sim.request_stop(st[0], st[1], law)
+                    sim.request_stop(st[0], st[1], law, *st[2:-1])
             else:
-                sim.set_action(*active.action(ev.pitch_rate))
+                sim.set_action(*active.action(*_policy_state(sim)))
             if sim.mode == "walk":
                 tops.append((ev.time, ev.pitch_rate, active.equilibrium["top_pitch_rate"]))
         if sim.mode == "stand":
-            if np.isnan(rest_t) and abs(sim.theta) < REST_TOL and abs(sim.omega) < REST_TOL:
+            if np.isnan(rest_t) and sim.at_rest(rest_tol):
                 rest_t = sim.time
             if not np.isnan(rest_t) and sim.time >= rest_t + stand_for and resume_policy is not None:
                 active = resume_policy
                 resume_t = sim.time
-                ev = sim.resume_walking(*active.action(max(sim.omega, 0.0)))
+                ev = sim.release_stand()
+                state = (max(sim.omega, 0.0),) + ((sim.y[1],) if sim.hooks.top_name else ())
+                sim.set_action(*active.action(*state))
                 tops.append((ev.time, ev.pitch_rate, active.equilibrium["top_pitch_rate"]))
                 end = min(end, sim.time + walk_again)
             elif not np.isnan(rest_t) and resume_policy is None and sim.time >= rest_t + stand_for:
@@ -229,6 +418,8 @@ def run_walk_stop_stand(walk_policy, law: StandingLaw, resume_policy=None, slow_
         if sim.at_boundary:
             n += 1
             if n % record_every == 0:
-                log.append((sim.time, sim.theta, sim.omega, sim.ankle_torque, MODE_CODE[sim.mode]))
-    columns = [np.array(c) for c in zip(*log)] if log else [np.array([])] * 5
-    return StopStandRun(*columns, tops, stop_t, rest_t, resume_t, sim.fallen, sim.fall_reason)
+                log.append((sim.time, sim.theta, sim.omega, sim.ankle_torque, MODE_CODE[sim.mode],
+                            sim.y[1], sim.y[3]))
+    columns = [np.array(c) for c in zip(*log)] if log else [np.array([])] * 7
+    return StopStandRun(*columns[:5], tops, stop_t, rest_t, resume_t, sim.fallen, sim.fall_reason,
+                        np.stack(columns[5:], axis=-1) if log else np.zeros((0, 2)))

@@ -294,35 +294,67 @@ def start_command_values() -> tuple:
     return ["start"], [1.0], [0.0]
 
 
-def stand_law_values(theta_axis, omega_axis, torque_table) -> tuple:
+def stand_law_values(axes, tables, labels=("stance_pitch", "stance_pitch_rate"), transform=None) -> tuple:
     """``stand_law`` (std_msgs/Float64MultiArray) content: (dims, data_offset, data).
 
-    dims: ``stance_pitch`` (size n) and ``stance_pitch_rate`` (size m) over a
-    row-major n x m table of ankle torques (N m); data[0:4] = first and last
-    stance pitch (rad), first and last pitch rate (rad/s) of the uniform grid
-    axes; the table starts at data_offset = 4.
+    dims: one per grid axis (``labels``, sizes n_1..n_d), then, with more than
+    one action, ``action`` (size k), over a row-major table (action fastest):
+    the planar walker's ``stance_pitch`` x ``stance_pitch_rate`` ankle torques
+    (N m), the torso's 4-D grid of (ankle torque, torso target).  data[0:2d]
+    = first and last value of each uniform axis; with a ``transform`` (the
+    grid is over z = T x, T d x d), the d*d entries of T follow row by row;
+    the table starts at data_offset = 2d (+ d*d).  The planar law's layout is
+    ``stance_pitch``, ``stance_pitch_rate`` with data_offset 4.
     """
-    th, om = list(map(float, theta_axis)), list(map(float, omega_axis))
-    n, m = len(th), len(om)
-    dims = [("stance_pitch", n, n * m), ("stance_pitch_rate", m, m)]
-    data = [th[0], th[-1], om[0], om[-1]] + [float(x) for x in torque_table]
-    return dims, 4, data
+    axes = [list(map(float, a)) for a in axes]
+    tables = [[float(x) for x in t] for t in tables]
+    sizes = [len(a) for a in axes] + ([len(tables)] if len(tables) > 1 else [])
+    names = list(labels) + (["action"] if len(tables) > 1 else [])
+    dims = [(n, sz, int(math.prod(sizes[i:]))) for i, (n, sz) in enumerate(zip(names, sizes))]
+    data = [x for a in axes for x in (a[0], a[-1])]
+    if transform is not None:
+        data += [float(x) for row in transform for x in row]
+    data += [x for row in zip(*tables) for x in row]
+    return dims, len(data) - len(tables[0]) * len(tables), data
 
 
-def parse_stand_law(dims, data_offset: int, data, max_torque: float = 1.0):
-    """(theta_axis, omega_axis, table n x m) from a ``stand_law`` message; raises MessageError."""
+def parse_stand_law(dims, data_offset: int, data, limits=(1.0,), labels=("stance_pitch", "stance_pitch_rate")):
+    """(axes, tables, transform or None) from a ``stand_law`` message; raises MessageError.
+
+    ``labels``: the grid axes the body's law has (the planar walker's
+    ``stance_pitch``, ``stance_pitch_rate``; the torso's four); ``limits``:
+    each action's bound (one per action table).
+    """
     import numpy as np
-    if [d[0] for d in dims] != ["stance_pitch", "stance_pitch_rate"] or data_offset != 4:
-        raise MessageError("stand_law layout must be dims stance_pitch, stance_pitch_rate with data_offset 4")
-    n, m = int(dims[0][1]), int(dims[1][1])
-    if n < 2 or m < 2 or len(data) != 4 + n * m:
-        raise MessageError(f"stand_law has {len(data)} values, expected 4 + {n} x {m}")
+    names = [d[0] for d in dims]
+    k = len(limits)
+    want = list(labels) + (["action"] if k > 1 else [])
+    d = len(labels)
+    if names != want:
+        raise MessageError(f"stand_law layout must be dims {', '.join(want)} (got {', '.join(names) or 'none'})")
+    sizes = [int(x[1]) for x in dims]
+    if k > 1 and sizes[-1] != k:
+        raise MessageError(f"stand_law must carry {k} actions, got {sizes[-1]}")
+    n = sizes[:d]
+    if min(n) < 2:
+        raise MessageError("stand_law needs at least 2 points on every axis")
+    if data_offset not in (2 * d, 2 * d + d * d):
+        raise MessageError(f"stand_law data_offset must be {2 * d} or {2 * d + d * d} (with a transform), "
+                           f"got {data_offset}")
+    total = int(np.prod(n)) * k
+    if len(data) != data_offset + total:
+        raise MessageError(f"stand_law has {len(data)} values, expected {data_offset} + {' x '.join(map(str, n))}"
+                           + (f" x {k}" if k > 1 else ""))
     a = np.asarray(data, dtype=float)
-    if not np.all(np.isfinite(a)) or np.any(np.abs(a[4:]) > max_torque + 1e-9):
-        raise MessageError("stand_law values must be finite, torques within the ankle limit")
-    if not (a[1] > a[0] and a[3] > a[2]):
+    table = a[data_offset:].reshape(-1, k)
+    if not np.all(np.isfinite(a)) or np.any(np.abs(table) > np.asarray(limits, float) + 1e-9):
+        raise MessageError("stand_law values must be finite, actions within their limits")
+    bounds = a[:2 * d].reshape(d, 2)
+    if not np.all(bounds[:, 1] > bounds[:, 0]):
         raise MessageError("stand_law axis bounds must increase")
-    return np.linspace(a[0], a[1], n), np.linspace(a[2], a[3], m), a[4:].reshape(n, m)
+    transform = a[2 * d:data_offset].reshape(d, d) if data_offset > 2 * d else None
+    axes = [np.linspace(lo, hi, m) for (lo, hi), m in zip(bounds, n)]
+    return axes, [table[:, j].reshape(n) for j in range(k)], transform
 
 
 def step_command_values(step_angle: float, ankle_torque: float, step: int,

@@ -43,7 +43,7 @@ from . import ros_msgs, walkers
 from .ros_common import declare, qos_profile, run_node, subscribed_to_all
 from .sim_schedule import LEVEL, STALE, Pacer, StartGate, TopAnswers, markers_for, status_message
 from .simulator import TICK_NS, simulator_class, simulator_for
-from .standing_table import TorqueTable
+from .standing_table import StandTable, TorqueTable
 
 _LEVEL = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}
 
@@ -246,17 +246,21 @@ class SimNode(Node):
                 self._reject(f"stand_law ignored: undecodable ({e})")
             return
         dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
+        hooks = self.sim.hooks
         try:
-            th, om, table = ros_msgs.parse_stand_law(dims, msg.layout.data_offset, msg.data,
-                                                     self.sim.params.max_ankle_torque)
-            law = TorqueTable(th, om, table, self.sim.params.max_ankle_torque)
+            axes, tables, transform = ros_msgs.parse_stand_law(dims, msg.layout.data_offset, msg.data,
+                                                               hooks.stand_limits(), hooks.stand_grid)
+            law = StandTable(axes, tables, hooks.stand_limits(), transform)
+            if len(tables) == 1:
+                law = TorqueTable(axes[0], axes[1], tables[0], hooks.stand_limits()[0])
         except (ros_msgs.MessageError, ValueError) as e:
             with self._cond:
                 self._reject(f"stand_law ignored: {e}")
             return
         with self._cond:
             self._stand_law = law
-        self.get_logger().info(f"standing law received: {th.size} x {om.size} table")
+        self.get_logger().info(f"standing law received: {' x '.join(str(a.size) for a in axes)} table"
+                               + (f" of {len(tables)} actions" if len(tables) > 1 else ""))
 
     def _on_step_command(self, msg: JointState) -> None:
         if ros_msgs.is_start_command(msg.name, msg.position):
@@ -293,7 +297,7 @@ class SimNode(Node):
             action = pert.saturate_action(cmd.step_angle, cmd.ankle_torque, sim.params) + action[2:]
         try:
             if cmd.stand:
-                sim.request_stop(cmd.step_angle, cmd.ankle_torque, self._stand_law)
+                sim.request_stop(action[0], action[1], self._stand_law, *action[2:])
             else:
                 sim.set_action(*action)
         except ValueError as e:

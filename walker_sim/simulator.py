@@ -213,7 +213,7 @@ class Simulator:
         if H.top_name:
             setattr(self, H.top_name, (x, x_rate))
         self.mode = "walk"           # 'walk', 'stopping' (last step before standing) or 'stand'
-        self.low_level = None        # callable (theta, omega) -> ankle torque, run every tick in 'stand'
+        self.low_level = None        # the standing law, run every tick in 'stand' (hooks.stand_actions)
         self._pending_law = None
         self._pushes = []            # scheduled: dicts with impulse, lateral, at_time or (at_phase, step)
         # (time s, impulse N s, pitch-rate change rad/s, lateral N s, roll-rate change rad/s), in order
@@ -269,18 +269,21 @@ class Simulator:
         self._td = None
         self._drive()
 
-    def request_stop(self, step_angle: float, ankle_torque: float, law) -> None:
+    def request_stop(self, step_angle: float, ankle_torque: float, law, *extra, **named) -> None:
         """Take this last step, then hand the ankle to ``law`` every 1 ms from touchdown on.
 
-        ``law(theta, omega) -> ankle torque`` (N m, saturated by the caller's
-        law) is the low-level standing controller; no TOP events occur while
-        standing.  Call at a TOP (like :meth:`set_action`).
+        ``law`` is the low-level standing controller, called every tick on the
+        walker's time-resolved state (the hooks' ``stand_actions``: the planar
+        walker's ``law(theta, omega) -> ankle torque``, the torso's
+        ``law(theta, omega, psi, nu) -> (ankle torque, torso target)``); no TOP
+        events occur while standing.  Call at a TOP (like :meth:`set_action`;
+        the walker's third action of this last step follows ``law``).
         """
         if not self.hooks.can_stand:
             raise ValueError(f"stopping and standing are not available for {self.hooks.title}")
         if not callable(law):
-            raise ValueError("the standing law must be callable (theta, omega) -> torque")
-        self.set_action(step_angle, ankle_torque)
+            raise ValueError("the standing law must be callable on the time-resolved state")
+        self.set_action(step_angle, ankle_torque, *extra, **named)
         self._pending_law = law
         self.mode = "stopping"
 
@@ -321,8 +324,11 @@ class Simulator:
     def _stand_tick(self, events: list) -> list:
         """One 1 ms tick under the low-level law: torque from the state at the tick start."""
         p = self.params
-        tau = float(self.low_level(self.theta, self.omega))
-        self.ankle_torque = max(-p.max_ankle_torque, min(p.max_ankle_torque, tau))
+        tau, action = self.hooks.stand_actions(self.low_level, self.y)
+        self.ankle_torque = max(-p.max_ankle_torque, min(p.max_ankle_torque, float(tau)))
+        if action is not None:
+            self._action = action
+            setattr(self, self.hooks.action_name, action)
         self._drive()
         h = p.dt - self.offset
         while self._pushes:

@@ -20,7 +20,7 @@ with a 2-D state grid.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -541,3 +541,132 @@ def format_equilibria(rows, model: str) -> str:
         lines.append(f"max TOP rate over the paper's v <= 10 m/s: {max(in_paper):.3f} rad/s (paper: {paper}); "
                      f"over all v: {max(r['top_pitch_rate'] for r in rows):.3f}")
     return "\n".join(lines)
+
+
+# --- standing (the 1 ms standing DP of walker_dp_controller.standing) ------------
+
+def standing_linearisation(p: TorsoParams = TorsoParams(), eps: float = 1e-6):
+    """(A, B) of the stance dynamics about upright at rest, x = (theta, omega, psi, nu),
+    u = (ankle torque, torso target): x' = A x + B u (central differences of the model)."""
+    def f(x, u):
+        a_th, a_ps = torso.stance_accel(np.sin(x[0]), np.cos(x[0]), np.sin(x[2]), np.cos(x[2]), x[2], x[1],
+                                        x[3], u[0], u[1], p)
+        return np.array([x[1], a_th, x[3], a_ps])
+    x0, u0 = np.zeros(4), np.zeros(2)
+    A = np.stack([(f(x0 + e, u0) - f(x0 - e, u0)) / (2 * eps) for e in np.eye(4) * eps], axis=1)
+    B = np.stack([(f(x0, u0 + e) - f(x0, u0 - e)) / (2 * eps) for e in np.eye(2) * eps], axis=1)
+    return A, B
+
+
+def standing_modes(p: TorsoParams = TorsoParams()):
+    """(eigenvalues, T): the linearised modes about upright, fastest-growing first; the rows of T
+    are the left eigenvectors (z = T x are the modal coordinates), each of unit norm with a
+    positive theta coefficient."""
+    A, _ = standing_linearisation(p)
+    w, V = np.linalg.eig(A)
+    if np.max(np.abs(np.imag(w))) > 1e-9:
+        raise ValueError("the torso servo's modes about upright are not all real; choose other gains")
+    order = np.argsort(-np.real(w))
+    w, T = np.real(w[order]), np.real(np.linalg.inv(V))[order]
+    T = T / np.linalg.norm(T, axis=1, keepdims=True)
+    T = T * np.where(T[:, :1] < 0, -1.0, 1.0)
+    return w, T
+
+
+@dataclass(frozen=True)
+class TorsoStandingSpec:
+    """The torso walker's standing DP (the standing hooks of the walker with a torso).
+
+    State ``x = (theta, omega, psi, nu)``, actions the ankle torque and the
+    torso servo's target, held for 1 ms; cost and discount as the planar
+    walker's, with the torso's angle and rate weighted like the stance leg's:
+    ``dt (100 theta^2 + 10 omega^2 + 100 psi^2 + 10 nu^2 + tau^2 + psi_d^2)``,
+    0.999 per ms.  The grid is uniform over the modal coordinates ``z = T x``
+    of the stance dynamics linearised about upright (:func:`standing_modes`:
+    the unstable pendulum mode, the stable one, the torso servo's slow and
+    fast modes): the stiff servo (a 2.6 ms mode) couples psi into the stance
+    leg at 1100 rad/s^2 per rad, which a coarse grid over (psi, nu) cannot
+    resolve, while along the modes each axis only needs the range the
+    standing walker visits.  ``z_ranges``/``z_counts`` give that grid.
+    Stopping steps (:meth:`landings`): step angles, torques and torso targets
+    on the ``stop_*`` axes.
+    """
+
+    z_ranges: tuple = ((-0.15, 0.15), (-1.0, 0.3), (-0.3, 0.35), (-0.5, 0.7))
+    z_counts: tuple = (41, 41, 11, 9)
+    torque_step: float = 0.1            # N m
+    torso_targets: tuple = (0.0,)       # rad, the servo targets the law may choose
+    discount: float = 0.999             # per 1 ms step
+    weights: tuple = (100.0, 10.0, 100.0, 10.0, 1.0, 1.0)  # theta^2, omega^2, psi^2, nu^2, tau^2, psi_d^2
+    fail_cost: float = 1e3
+    stop_step_angles: tuple = (0.1, 0.9, 0.01)   # rad: first, last, step
+    stop_torque_step: float = 0.1                # N m
+    stop_torso_targets: tuple = (-0.2, 0.4, 0.1)  # rad: first, last, step
+    stop_max_time: float = 1.0                    # s, a stopping step lands within this (else not a candidate)
+
+    body = "torso"
+    model = "torso_stand"
+    state_names = ("stance_pitch", "stance_pitch_rate", "torso_pitch", "torso_pitch_rate")
+    grid_names = torso.TorsoHooks.stand_grid   # the stand_law topic's dims (walker_sim's lookup)
+    action_names = ("ankle_torque", "torso_target")
+    evaluation = "krylov"
+
+    def to_dict(self) -> dict:
+        return {k: [list(x) if isinstance(x, tuple) else x for x in v] if isinstance(v, tuple) else v
+                for k, v in self.__dict__.items()}
+
+    @staticmethod
+    def params_type():
+        return TorsoParams()
+
+    def grid_axes(self, p) -> list:
+        return [np.linspace(lo, hi, n) for (lo, hi), n in zip(self.z_ranges, self.z_counts)]
+
+    def transform(self, p):
+        return standing_modes(p)[1]
+
+    def action_axes(self, p) -> tuple:
+        return (_axis(-p.max_ankle_torque, p.max_ankle_torque, self.torque_step),
+                np.asarray(self.torso_targets, float))
+
+    def limits(self, p) -> tuple:
+        return (p.max_ankle_torque, p.max_torso_angle)
+
+    def tick(self, x, u, p) -> tuple:
+        """One 1 ms RK4 step of the stance dynamics (the simulator's integrator), vectorised."""
+        from ..standing import rk4_tick
+        tau, psi_d = u
+
+        def acc(q, v):
+            return torso.stance_accel(np.sin(q[0]), np.cos(q[0]), np.sin(q[1]), np.cos(q[1]), q[1], v[0], v[1],
+                                      tau, psi_d, p)
+        th, ps, om, nu = rk4_tick(acc, (x[0], x[2], x[1], x[3]), p.dt)
+        return th, om, ps, nu
+
+    def cost(self, x, u, p):
+        w = self.weights
+        return p.dt * (w[0] * x[0] ** 2 + w[1] * x[1] ** 2 + w[2] * x[2] ** 2 + w[3] * x[3] ** 2
+                       + w[4] * u[0] ** 2 + w[5] * u[1] ** 2)
+
+    def top_state(self, sim) -> tuple:
+        """What the stopping step starts from: (pitch rate, torso angle, torso rate) at the TOP."""
+        return (sim.last_top_rate,) + tuple(sim.last_top_torso)
+
+    def landings(self, top, p, step_angles=None, torques=None, torso_targets=None):
+        """Candidate stopping steps from TOP state ``top`` = (pitch_rate, torso_angle, torso_rate).
+
+        Returns (actions (N, 3): step angle, torque, torso target; post-impact
+        states (N, 4) in (theta, omega, psi, nu); ok (N,)): phase 1 of the step
+        map (:func:`walker_sim.models.torso.stopping_landings`), then the impact.
+        """
+        top = np.ravel(top)
+        w0, psi0, nu0 = (float(top[i]) if top.size > i else 0.0 for i in range(3))
+        phis = _axis(*self.stop_step_angles) if step_angles is None else np.sort(np.ravel(step_angles))
+        taus = _axis(-p.max_ankle_torque, p.max_ankle_torque, self.stop_torque_step) if torques is None \
+            else np.ravel(torques)
+        psids = _axis(*self.stop_torso_targets) if torso_targets is None else np.ravel(torso_targets)
+        p1 = replace(p, max_step_time=min(p.max_step_time, self.stop_max_time))
+        ok, th, om, ps, nu = torso.stopping_landings(w0, psi0, nu0, taus, psids, phis, p1)
+        T, D, F = np.meshgrid(taus, psids, phis, indexing="ij")
+        return (np.stack([F.ravel(), T.ravel(), D.ravel()], axis=1),
+                np.stack([th.ravel(), om.ravel(), ps.ravel(), nu.ravel()], axis=1), ok.ravel())

@@ -86,6 +86,7 @@ class SimulatorHooks:
     action_name = ""           # the third action, e.g. 'torso_target' ('' = none)
     lateral_pushes = False     # a lateral push has an effect
     can_stand = False          # request_stop / stand mode (the 1 ms standing law)
+    stand_grid = ("stance_pitch", "stance_pitch_rate")   # the standing law's grid axes (stand_law dims)
     terrain = False            # takes uneven ground (walker_sim.perturbations.Terrain)
     reasons = ()               # failure reasons, by code
 
@@ -129,6 +130,17 @@ class SimulatorHooks:
     def push(self, y, impulse: float, lateral: float) -> tuple:
         """(y after a horizontal impulse on the hip (N s), delta omega, delta roll rate)."""
         raise NotImplementedError
+
+    def stand_actions(self, law, y) -> tuple:
+        """(ankle torque, third action or None to keep it) of the standing law at state ``y``.
+
+        The default is the planar walker's: ``law(theta, omega) -> ankle torque``.
+        """
+        return law(y[0], y[2]), None
+
+    def stand_limits(self) -> tuple:
+        """The bound of each of the standing law's actions (the planar walker's: the ankle torque)."""
+        return (self.p.max_ankle_torque,)
 
     def hip_torque(self, sim) -> float:
         """Hip torque (N m) reported in the hip state."""

@@ -583,6 +583,33 @@ def _step_flat(w0, psi0, nu0, tau, psid, gstart, gend, targets, p, dtype,
     return (*nxt, reason)
 
 
+def stopping_landings(pitch_rate, torso_angle, torso_rate, ankle_torques, torso_targets, step_angles,
+                      p: TorsoParams = TorsoParams()):
+    """Post-impact states of every last step from one TOP (the stopping step of standing).
+
+    Phase 1 of the step map from the TOP state ``(pitch_rate, torso_angle,
+    torso_rate)`` for every (ankle torque, torso target) pair of the 1-D
+    arrays, each read off at every step angle (ascending), then the impact.
+    Returns ``(ok, theta+, omega+, psi+, nu+)``, each shaped (torques,
+    targets, step angles); ``ok`` is False where phase 1 fell back or the
+    torso fell before touchdown.
+    """
+    taus, psids = np.meshgrid(np.asarray(ankle_torques, float), np.asarray(torso_targets, float), indexing="ij")
+    phis = np.sort(np.asarray(step_angles, float).ravel())
+    G, F = taus.size, phis.size
+    w0 = np.full(G, float(pitch_rate))
+    gstart = np.arange(G) * F
+    reason, _t, om_m, ps_m, nu_m = _phase1(w0, np.full(G, float(torso_angle)), np.full(G, float(torso_rate)),
+                                          taus.ravel(), psids.ravel(), gstart, gstart + F,
+                                          np.tile(0.5 * phis, G), p, np.float64)
+    ok = reason == OK
+    phi = np.tile(phis, G)
+    th_p, om_p, ps_p, nu_p = impact(0.5 * phi, np.where(ok, om_m, 0.0), np.where(ok, ps_m, 0.0),
+                                    np.where(ok, nu_m, 0.0), phi, p)
+    shape = taus.shape + (F,)
+    return tuple(np.asarray(a).reshape(shape) for a in (ok, th_p, om_p, ps_p, nu_p))
+
+
 def _valid(w0, psi0, nu0, phi, tau, psid, p):
     return (np.isfinite(w0) & np.isfinite(psi0) & np.isfinite(nu0) & np.isfinite(phi)
             & np.isfinite(tau) & np.isfinite(psid)
@@ -650,6 +677,9 @@ class TorsoHooks(SimulatorHooks):
     extra = ("psi", "nu")
     top_name = "last_top_torso"
     action_name = "torso_target"
+    can_stand = True           # the 1 ms standing law on (theta, omega, psi, nu): docs/torso_model.md
+    # its grid: the modal coordinates of the stance dynamics about upright (problems.torso.standing_modes)
+    stand_grid = ("z_unstable", "z_stable", "z_torso_slow", "z_torso_fast")
     reasons = REASONS
 
     def initial(self, torso_angle: float = 0.0, torso_rate: float = 0.0):
@@ -684,6 +714,16 @@ class TorsoHooks(SimulatorHooks):
     def push(self, y, impulse, lateral):
         d_omega, d_nu = push_velocity_change(y[0], y[1], impulse, self.p)
         return (y[0], y[1], y[2] + float(d_omega), y[3] + float(d_nu)), float(d_omega), 0.0
+
+    def stand_actions(self, law, y):
+        """The standing law on ``(theta, omega, psi, nu)``: (ankle torque, torso target)."""
+        tau, psi_d = law(y[0], y[2], y[1], y[3])
+        lim = self.p.max_torso_angle
+        return tau, max(-lim, min(lim, float(psi_d)))
+
+    def stand_limits(self):
+        """Ankle torque and torso target bounds of the standing law."""
+        return (self.p.max_ankle_torque, self.p.max_torso_angle)
 
     def hip_torque(self, sim):
         if self.p.degenerate:
