@@ -120,3 +120,15 @@ def test_planar_stand_law_message_keeps_its_layout():
     assert data[:4] == [0.0, 1.0, 0.0, 2.0]
     axes, tables, T = ros_msgs.parse_stand_law(dims, off, data)
     assert T is None and len(tables) == 1 and tables[0].shape == (2, 3)
+
+
+def test_leaving_stand_makes_the_standing_state_the_top(law):
+    """The TOP after standing carries the torso's state now (not the last walking TOP's lean)."""
+    sim = TorsoSimulator(None, 1.0, 0.2)
+    st = stopping_step((1.0, 0.2, 0.0), law)
+    sim.request_stop(st[0], st[1], law, st[2])
+    while sim.time < 3.0:
+        sim.advance()
+    assert sim.mode == "stand" and sim.at_rest() and not sim.fallen
+    sim.release_stand()
+    assert sim.last_top_torso == (sim.psi, sim.nu) and abs(sim.last_top_torso[0]) < REST_TOL

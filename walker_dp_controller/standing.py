@@ -408,9 +408,8 @@ def run_walk_stop_stand(walk_policy, law: StandingLaw, resume_policy=None, slow_
             if not np.isnan(rest_t) and sim.time >= rest_t + stand_for and resume_policy is not None:
                 active = resume_policy
                 resume_t = sim.time
-                ev = sim.release_stand()
-                state = (max(sim.omega, 0.0),) + ((sim.y[1],) if sim.hooks.top_name else ())
-                sim.set_action(*active.action(*state))
+                ev = sim.release_stand()        # the standing state is the TOP the policy answers
+                sim.set_action(*active.action(*_policy_state(sim)))
                 tops.append((ev.time, ev.pitch_rate, active.equilibrium["top_pitch_rate"]))
                 end = min(end, sim.time + walk_again)
             elif not np.isnan(rest_t) and resume_policy is None and sim.time >= rest_t + stand_for:

@@ -309,6 +309,8 @@ class Simulator:
         self.step += 1
         self.last_top_time = self.time
         self.last_top_rate = self.omega
+        if self.hooks.top_name:       # the TOP state is the standing one (the torso's psi, nu now)
+            setattr(self, self.hooks.top_name, (self.y[1], self.y[3]))
         self.awaiting_action = True
         self._td = None
         return Event("top", self.time, self.step, self.omega)
