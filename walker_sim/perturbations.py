@@ -1,6 +1,9 @@
 """Perturbations: pushes, terrain, model mismatch, TOP noise (pure numpy).
 
-Terrain and the vectorised ``perturbed_step_map`` are the planar walker's;
+``Terrain`` serves the 1 ms simulators of the planar, torso and roll
+walkers (their hooks' touchdown guards take a foothold above or below the
+stance foot; ``docs/torso_model.md`` and ``docs/roll_model.md``, "Terrain");
+the vectorised ``perturbed_step_map`` is the planar walker's.
 ``ModelMismatch`` and ``TopNoise`` serve all three walkers, and each
 simulator applies pushes (the torso and roll models through their own
 ``push_velocity_change``).  The ``Perturbations`` bundle's pushes are

@@ -151,11 +151,12 @@ class SimNode(Node):
         ro("marker_rate", 30.0, "Hz of sim time at which markers are published; 0 = none", 0.0, 100.0)
         ro("wait_for_subscribers", 0, "publish nothing until this many other nodes each subscribe "
            "to every topic the sim publishes (1: a recorder), so that they get every message", 0, 100)
-        # perturbations: all read-only, recorded on `perturbations` (terrain: planar walker only)
+        # perturbations: all read-only, recorded on `perturbations` (terrain: the walkers whose hooks take it)
         ro("seed", 0, "seed of the random terrain and of the TOP noise (independent streams)",
            0, 2**31 - 1)
         ro("terrain_amplitude", 0.0, "m: seeded random terrain, each step's foothold height change "
-           "uniform in [-a, a]; 0 = flat ground (the paper); model planar only", 0.0, 0.2)
+           "uniform in [-a, a]; 0 = flat ground (the paper); models planar, torso, torso-vertical and "
+           "roll (the TOP stays over the stance foot, at its own height)", 0.0, 0.2)
         ro("top_noise", 0.0, "rad/s: std of the seeded Gaussian noise added to the TOP pitch rate "
            "published on top (what the controller sees)", 0.0, 1.0)
         ro("mass_scale", 1.0, "simulated mass / nominal, hip and torso masses alike (the "
@@ -179,8 +180,9 @@ class SimNode(Node):
             raise ConfigError("initial_roll and initial_roll_rate are for model roll only")
         terrain = g("terrain_amplitude")
         if not self.hooks.terrain and terrain != 0.0:
-            raise ConfigError(f"terrain_amplitude is implemented for the planar walker only: the "
-                              f"{self.model} model's touchdown guard assumes flat ground")
+            raise ConfigError(f"terrain_amplitude is not available for the {self.model} model: its "
+                              f"touchdown guard assumes flat ground; leave it 0 or use model planar, torso, "
+                              f"torso-vertical or roll")
         try:
             mismatch = pert.ModelMismatch(g("mass_scale"), g("leg_length_scale"),
                                           max(g("torque_limit_scale"), 1e-9))

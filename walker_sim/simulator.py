@@ -33,8 +33,10 @@ Perturbations (see :mod:`walker_sim.perturbations` and
 * ``Simulator(params, rate, terrain=Terrain.random(0.02, seed=1))``: the
   swing foot lands on the next foothold's height; ``foot_z`` is the stance
   foot's height; a foothold out of the swing foot's reach is a fall
-  (``tripped`` or ``missed_foothold``).  Planar walker only: the torso and
-  roll models' touchdown guards assume flat ground;
+  (``tripped`` or ``missed_foothold``).  The planar, torso and roll walkers
+  (hooks with ``terrain = True``; ``docs/torso_model.md`` and
+  ``docs/roll_model.md``, "Terrain"); the TOP stays theta = 0 over the
+  stance foot, whatever its height;
 * :meth:`Simulator.apply_push` (now) and :meth:`Simulator.schedule_push`
   (at a sim time or a phase of the step, applied at that exact instant
   inside a tick): a horizontal impulse on the hip, for all three walkers
@@ -79,6 +81,10 @@ def check_push(impulse, at_time=None, at_phase=None) -> None:
         raise ValueError(f"push at_time must be finite and >= 0 s, got {at_time!r}")
     if at_phase is not None and not (math.isfinite(at_phase) and 0.0 <= at_phase < 1.0):
         raise ValueError(f"push at_phase must be in [0, 1), got {at_phase!r}")
+
+
+class NotATerrain(TypeError, ValueError):
+    """``terrain=`` is not a Terrain: a TypeError, and a ValueError as before the torso and roll walkers took terrain."""
 
 
 # --- the integrator and the crossing search -------------------------------------
@@ -169,7 +175,8 @@ class Simulator:
                 raise TypeError(f"{type(self).__name__} takes no terrain: the touchdown guard of "
                                 f"{H.title} assumes flat ground")
             if not callable(getattr(terrain, "height", None)):
-                raise ValueError("terrain must provide height(step_index) -> m (walker_sim.perturbations.Terrain)")
+                raise NotATerrain(f"terrain must be a walker_sim.perturbations.Terrain (height(step_index) -> m), "
+                                  f"got {type(terrain).__name__}")
         self.terrain = terrain
         self.hooks: SimulatorHooks = H(self.params)
         extra = {}
@@ -650,6 +657,6 @@ def simulator_for(body: str, params=None, **initial) -> Simulator:
 
     ``initial``: ``initial_pitch_rate`` and the body's extra TOP-0 state
     (``initial_torso_angle``, ``initial_roll``, ...), ``terrain`` for the
-    planar walker.
+    walkers that take it (planar, torso, roll).
     """
     return simulator_class(body)(params, **initial)

@@ -67,6 +67,19 @@ def _minus_omega(y):
     return -y[2]
 
 
+def height_change(sim) -> float:
+    """m, from the stance foothold to the one the current step lands on (0 on flat ground).
+
+    The terrain's ``height(k + 1) - height(k)`` for step ``k = sim.step``
+    (:class:`walker_sim.perturbations.Terrain`); every walker that takes
+    terrain (``SimulatorHooks.terrain``) lands its step ``dh`` above its
+    stance foot.
+    """
+    if sim.terrain is None:
+        return 0.0
+    return float(sim.terrain.height(sim.step + 1)) - float(sim.terrain.height(sim.step))
+
+
 def level_guard(level: float) -> Touchdown:
     """Touchdown when the stance pitch reaches ``level`` (the planar and torso walkers)."""
     return Touchdown(level, lambda y: level - y[0], _minus_omega, True)

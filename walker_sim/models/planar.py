@@ -41,7 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .hooks import HipState, SimulatorHooks, Touchdown, level_guard
+from .hooks import HipState, SimulatorHooks, Touchdown, height_change, level_guard
 
 # Failure reasons of one step, as small integers so that arrays stay compact.
 OK = 0
@@ -283,6 +283,34 @@ def forward_speed(step_angle, step_time, p: PlanarParams = PlanarParams()):
 
 # --- the 1 ms simulator's hooks -------------------------------------------------
 
+def foothold_touchdown(sim, leg_length: float) -> Touchdown:
+    """The touchdown of the current step of a walker with massless planar legs (planar, torso).
+
+    ``theta = phi/2`` on flat ground (``sim.terrain`` None); on terrain the
+    guard ``theta = theta_td`` of :func:`touchdown_angle_scalar` for the
+    foothold ``dh = hooks.height_change(sim)`` above the stance foot, or the
+    fall (``tripped`` / ``missed_foothold``) of a foothold out of reach.
+    """
+    if sim.terrain is None:
+        return level_guard(0.5 * sim.step_angle)
+    th, reason = touchdown_angle_scalar(sim.step_angle, height_change(sim), leg_length)
+    return Touchdown(None, None, None, fall=TERRAIN_REASONS[reason]) if reason else level_guard(th)
+
+
+def landing_foot(sim, theta: float, leg_length: float) -> tuple:
+    """(foot_x, foot_y, foot_z) of the new stance foot of a planar step landing at stance angle ``theta``.
+
+    The swing foot is ``l (sin theta + sin(phi - theta))`` ahead of the
+    stance foot and ``dh`` above it; on flat ground (theta = phi/2) the step
+    length ``2 l sin(phi/2)``.
+    """
+    l, phi = leg_length, sim.step_angle
+    if sim.terrain is None:
+        return sim.foot_x + 2.0 * l * math.sin(0.5 * phi), sim.foot_y, sim.foot_z
+    return (sim.foot_x + l * (math.sin(theta) + math.sin(phi - theta)), sim.foot_y,
+            sim.foot_z + height_change(sim))
+
+
 class PlanarHooks(SimulatorHooks):
     """The planar walker in the 1 ms simulator core: no second coordinate; terrain and standing."""
 
@@ -301,29 +329,13 @@ class PlanarHooks(SimulatorHooks):
             return (mgl * sin(y[0]) + tau) / inertia, 0.0
         return acc
 
-    @staticmethod
-    def height_change(sim) -> float:
-        """m, from the stance foothold to the next one (0 on flat ground)."""
-        if sim.terrain is None:
-            return 0.0
-        return float(sim.terrain.height(sim.step + 1)) - float(sim.terrain.height(sim.step))
-
     def touchdown(self, sim) -> Touchdown:
         """theta = phi/2 on flat ground; on terrain, the foothold's touchdown angle (or a fall)."""
-        if sim.terrain is None:
-            return level_guard(0.5 * sim.step_angle)
-        th, reason = touchdown_angle_scalar(sim.step_angle, self.height_change(sim), self.p.leg_length)
-        return Touchdown(None, None, None, fall=TERRAIN_REASONS[reason]) if reason else level_guard(th)
+        return foothold_touchdown(sim, self.p.leg_length)
 
     def impact(self, sim, y, td):
-        th, phi, l = y[0], sim.step_angle, self.p.leg_length
-        th_p, om_p = impact(th, y[2], phi)
-        if sim.terrain is None:
-            foot = (sim.foot_x + 2.0 * l * math.sin(0.5 * phi), sim.foot_y, sim.foot_z)
-        else:
-            foot = (sim.foot_x + l * (math.sin(th) + math.sin(phi - th)), sim.foot_y,
-                    sim.foot_z + self.height_change(sim))
-        return (float(th_p), 0.0, float(om_p), 0.0), foot
+        th_p, om_p = impact(y[0], y[2], sim.step_angle)
+        return (float(th_p), 0.0, float(om_p), 0.0), landing_foot(sim, y[0], self.p.leg_length)
 
     def push(self, y, impulse, lateral):
         """``delta omega = J cos(theta) / (m l)`` (docs/planar_model.md, "Terrain and pushes")."""

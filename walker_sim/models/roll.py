@@ -49,7 +49,9 @@ Hybrid dynamics (derivation in ``docs/roll_model.md``):
   ``G = cos(phi) [A cos(theta) - B sin(theta)] - C sin(phi) = 0`` with
   ``A = 1 - cos(s) cos(r)``, ``B = sin(s)``, ``C = cos(s) sin(r)`` for step angle
   ``s`` and step roll ``r`` (``l G`` is the swing foot's height); at zero roll it
-  is the planar ``theta = s / 2``;
+  is the planar ``theta = s / 2``.  On uneven ground the foot lands on the
+  next foothold ``dh`` above the stance foot: ``G = dh / l`` (the simulator's
+  :class:`RollHooks`; the vectorised step map is flat ground);
 * impact map: the point mass hits the massless new leg; the velocity component
   along the new leg is lost, so angular momentum about the new foot is
   conserved; the new stance angles are those of the swing leg,
@@ -79,7 +81,7 @@ import numpy as np
 
 from . import planar
 from .hermite import _hermite, _hermite_cross
-from .hooks import HipState, SimulatorHooks, Touchdown, within
+from .hooks import HipState, SimulatorHooks, Touchdown, height_change, within
 from .planar import FELL_BACK, INVALID, NO_TOP, OK, TOO_FAST  # noqa: F401  (re-exported)
 from .planar import PlanarParams, StepResult
 from .planar import forward_speed  # noqa: F401  (2 l sin(phi/2) / T, the cost's estimate)
@@ -91,7 +93,11 @@ NO_TOUCHDOWN = 6   # the swing foot is below the ground at TOP (it would scuff),
 #                    reach the ground before the stance pitch passes params.max_touchdown_pitch
 LANDED_PAST_TOP = 7  # the new stance leg is at or past vertical right after the impact (a large step
 #                    roll lands the swing foot only after the hip has passed over it): no TOP on that leg
-REASONS = planar.REASONS + ("fell_sideways", "no_touchdown", "landed_past_top")
+# On uneven ground (walker_sim.perturbations.Terrain), with the next foothold dh != 0 above the stance foot:
+TRIPPED = 8          # the next foothold is above the swing foot at TOP (on flat ground: no_touchdown)
+MISSED_FOOTHOLD = 9  # a lower foothold is not reached before params.max_touchdown_pitch (flat: no_touchdown)
+REASONS = (planar.REASONS + ("fell_sideways", "no_touchdown", "landed_past_top")
+           + planar.TERRAIN_REASONS[len(planar.REASONS):])
 RUNAWAY_ROLL = 0.5 * math.pi - 0.05  # rad: the hip is nearly on the ground sideways
 
 # Wall time spent in each phase of the step map since the last reset_profile().
@@ -655,7 +661,9 @@ class RollHooks(SimulatorHooks):
     top_name = "last_top_roll"
     action_name = "step_roll"
     lateral_pushes = True
+    terrain = True
     reasons = REASONS
+    dh = 0.0    # m, the current step's foothold above the stance foot (set by touchdown())
 
     def initial(self, roll: float = 0.0, roll_rate: float = 0.0):
         """Stance roll ``roll`` (rad) and ``roll_rate`` (rad/s) within the TOP state's ranges."""
@@ -677,12 +685,19 @@ class RollHooks(SimulatorHooks):
         return acc
 
     def touchdown(self, sim) -> Touchdown:
-        """The swing foot's height ``G`` (see :func:`touchdown_guard`); at TOP below the ground: a fall."""
+        """The swing foot's height ``G`` over the foothold (``G - dh/l``); at TOP at or below it: a fall.
+
+        On flat ground (dh = 0) a foot at or below the ground at TOP is
+        ``no_touchdown``; on terrain, a foothold at or above the swing foot at
+        TOP is ``tripped`` (the planar walker's reason).
+        """
         A, B, C = (float(c) for c in guard_coefficients(sim.step_angle, sim.step_roll))
         sin, cos = math.sin, math.cos
+        self.dh = dh = height_change(sim)
+        g0 = dh / self.p.leg_length      # 0.0 on flat ground: x - 0.0 is x, bit for bit
 
         def guard(y):
-            return cos(y[1]) * (A * cos(y[0]) - B * sin(y[0])) - C * sin(y[1])
+            return cos(y[1]) * (A * cos(y[0]) - B * sin(y[0])) - C * sin(y[1]) - g0
 
         def rate(y):
             th, ph, om, rh = y
@@ -690,7 +705,8 @@ class RollHooks(SimulatorHooks):
             return cos(ph) * (-A * sin(th) - B * cos(th)) * om - (sin(ph) * lin + C * cos(ph)) * rh
 
         scuffs = sim.theta == 0.0 and guard(sim.y) <= 0.0   # the swing foot would scuff at TOP
-        return Touchdown(0.5 * sim.step_angle, guard, rate, fall=REASONS[NO_TOUCHDOWN] if scuffs else "")
+        fall = REASONS[TRIPPED if dh != 0.0 else NO_TOUCHDOWN] if scuffs else ""
+        return Touchdown(0.5 * sim.step_angle, guard, rate, fall=fall)
 
     def impact(self, sim, y, td):
         l = self.p.leg_length
@@ -699,13 +715,14 @@ class RollHooks(SimulatorHooks):
         hy = sim.foot_y + l * math.cos(th) * math.sin(ph)
         th_p, ph_p, om_p, rh_p = (float(v) for v in impact(th, ph, y[2], y[3], sim.step_angle,
                                                           sim.step_roll, self.p))
-        foot = (hx - l * math.sin(th_p), hy - l * math.cos(th_p) * math.sin(ph_p), sim.foot_z)
+        foot = (hx - l * math.sin(th_p), hy - l * math.cos(th_p) * math.sin(ph_p), sim.foot_z + height_change(sim))
         return (th_p, ph_p, om_p, rh_p), foot
 
     def fell(self, phase, y):
-        """``no_touchdown`` past ``max_touchdown_pitch`` in phase 1; ``fell_sideways`` at RUNAWAY_ROLL."""
+        """``no_touchdown`` past ``max_touchdown_pitch`` in phase 1 (``missed_foothold`` when the
+        foothold is lower than the stance foot); ``fell_sideways`` at RUNAWAY_ROLL."""
         if phase == 1 and y[0] > self.p.max_touchdown_pitch:
-            return REASONS[NO_TOUCHDOWN]
+            return REASONS[MISSED_FOOTHOLD if self.dh < 0.0 else NO_TOUCHDOWN]
         return REASONS[FELL_SIDEWAYS] if abs(y[1]) >= RUNAWAY_ROLL else ""
 
     def fell_at_event(self, y):
@@ -727,8 +744,8 @@ class RollHooks(SimulatorHooks):
         vx = l * ct * om
         vy = l * (cp * ct * rh - st * sp * om)
         vz = -l * (st * cp * om + ct * sp * rh)
-        return RollHipState(th, om, 2.0 * th, 2.0 * om, sim.foot_x + l * st, l * ct * cp, vx, vz,
-                            sim.foot_x, stance_roll=ph, stance_roll_rate=rh,
+        return RollHipState(th, om, 2.0 * th, 2.0 * om, sim.foot_x + l * st, sim.foot_z + l * ct * cp, vx, vz,
+                            sim.foot_x, sim.foot_z, stance_roll=ph, stance_roll_rate=rh,
                             hip_roll=float(swing_hip_roll(th, sim.step_angle, sim.step_roll)),
                             hip_y=sim.foot_y + l * ct * sp, hip_vy=vy, foot_y=sim.foot_y)
 

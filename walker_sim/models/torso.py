@@ -37,7 +37,10 @@ Hybrid dynamics (derivation in ``docs/torso_model.md``), with
       M l^2 theta'' + m_t l r C psi''  = tau - u + M g l sin(theta) - m_t l r S nu^2
       m_t l r C theta'' + m_t r^2 psi'' =   u   + m_t g r sin(psi)  + m_t l r S omega^2
 
-* touchdown guard: ``theta = phi / 2``;
+* touchdown guard: ``theta = phi / 2`` on flat ground; on uneven ground, with
+  the next foothold ``dh`` above the stance foot, the planar walker's
+  ``theta_td = phi/2 - asin(dh / (2 l sin(phi/2)))`` (the legs are the same
+  massless legs; :func:`walker_sim.models.planar.foothold_touchdown`);
 * impact map: the massless swing leg lands; the impulse passes through the
   new foot and along the new leg into the hip, and the hip joint transmits no
   impulsive torque, so the angular momentum of the whole walker about the new
@@ -46,7 +49,9 @@ Hybrid dynamics (derivation in ``docs/torso_model.md``), with
       omega+ = omega- (M cos(phi) - m_t C+ C-) / (M - m_t C+^2)
       nu+    = nu- + (l / r) (C- omega- - C+ omega+)
 
-  with ``C- = cos(phi/2 - psi)``, ``C+ = cos(-phi/2 - psi)``; theta+ = theta- - phi;
+  with ``C- = cos(theta- - psi)``, ``C+ = cos(theta+ - psi)`` at the touchdown
+  pitch ``theta-`` (phi/2 on flat ground, theta_td on terrain);
+  theta+ = theta- - phi;
 * energy ``E = 1/2 q'^T M(q) q' + M g l cos(theta) + m_t g r cos(psi) - tau theta``
   (conserved when the hip torque is zero).
 
@@ -71,13 +76,16 @@ import numpy as np
 
 from . import planar
 from .hermite import _hermite, _hermite_cross
-from .hooks import HipState, SimulatorHooks, level_guard, within
+from .hooks import HipState, SimulatorHooks, within
 from .planar import FELL_BACK, INVALID, NO_TOP, OK, TOO_FAST  # noqa: F401  (re-exported)
 from .planar import PlanarParams, StepResult
 from .planar import forward_speed, touchdown_guard  # noqa: F401  (the same geometry)
 
 TORSO_FELL = 5     # the torso reached the horizontal (|psi| >= pi/2): it fell over the hip
-REASONS = planar.REASONS + ("torso_fell",)
+# On uneven ground (walker_sim.perturbations.Terrain), the planar walker's terrain falls (same geometry):
+TRIPPED = 6          # the next foothold is above the swing foot at TOP
+MISSED_FOOTHOLD = 7  # the next foothold is below the lowest reach of the swing foot
+REASONS = planar.REASONS + ("torso_fell",) + planar.TERRAIN_REASONS[len(planar.REASONS):]
 
 # Wall time spent in each phase of the step map since the last reset_profile() (read by the benchmark).
 PROFILE = {"phase1_s": 0.0, "phase2_s": 0.0, "groups": 0, "phase2_trajectories": 0}
@@ -197,6 +205,9 @@ def impact(theta, omega, psi, nu, step_angle, p: TorsoParams = TorsoParams()):
 
     Conserved: the walker's angular momentum about the new foot and the
     torso's angular momentum about the hip (see the module docstring).
+    ``theta`` is the touchdown pitch: ``phi/2`` on flat ground, the foothold's
+    ``theta_td`` on terrain (the new foot is then ``dh`` above the old one;
+    the momenta about it do not depend on ``dh``, only on the leg angles).
     """
     theta_p = theta - step_angle
     if p.degenerate:
@@ -680,6 +691,7 @@ class TorsoHooks(SimulatorHooks):
     can_stand = True           # the 1 ms standing law on (theta, omega, psi, nu): docs/torso_model.md
     # its grid: the modal coordinates of the stance dynamics about upright (problems.torso.standing_modes)
     stand_grid = ("z_unstable", "z_stable", "z_torso_slow", "z_torso_fast")
+    terrain = True
     reasons = REASONS
 
     def initial(self, torso_angle: float = 0.0, torso_rate: float = 0.0):
@@ -701,12 +713,13 @@ class TorsoHooks(SimulatorHooks):
         return acc
 
     def touchdown(self, sim):
-        return level_guard(0.5 * sim.step_angle)
+        """theta = phi/2 on flat ground; on terrain the planar walker's foothold guard (or a fall)."""
+        return planar.foothold_touchdown(sim, self.p.leg_length)
 
     def impact(self, sim, y, td):
+        """:func:`impact` at the touchdown pitch y[0] (phi/2 on flat ground, theta_td on terrain)."""
         th, om, ps, nu = impact(y[0], y[2], y[1], y[3], sim.step_angle, self.p)
-        foot_x = sim.foot_x + 2.0 * self.p.leg_length * math.sin(0.5 * sim.step_angle)
-        return (float(th), float(ps), float(om), float(nu)), (foot_x, sim.foot_y, sim.foot_z)
+        return (float(th), float(ps), float(om), float(nu)), planar.landing_foot(sim, y[0], self.p.leg_length)
 
     def fell(self, phase, y):
         return REASONS[TORSO_FELL] if abs(y[1]) >= 0.5 * math.pi else ""

@@ -13,6 +13,9 @@ report shares is here:
   every candidate of every metric batched in one evaluation per stage;
 * :func:`run_on_simulator`: the closed loop on a 1 ms simulator (answer at
   each TOP, stop at a fall);
+* :func:`terrain_walk`: steps walked before a fall on seeded terrain, per
+  amplitude, from a walker's 1 ms closed loop (:class:`TerrainWalk`,
+  :meth:`Report.terrain`);
 * :class:`PolicyResult`: the base of a walker's per-policy metrics;
 * :class:`Report`: the markdown writer (the generated-by header, sections,
   per-policy tables, findings, the 1 ms cross-check section), the cell
@@ -276,6 +279,54 @@ def run_on_simulator(sim, answer: Callable, n_steps: int, max_time: float, on_to
     return ""
 
 
+# --- seeded terrain on the 1 ms simulator -----------------------------------------
+
+class TerrainWalk(NamedTuple):
+    """Steps walked before a fall on seeded random terrain, per amplitude (one policy)."""
+
+    amplitudes: tuple    # m, ascending (Terrain.random(a, seed), each step's height change in [-a, a])
+    seeds: int           # seeds 0 .. seeds - 1 at each amplitude
+    n_steps: int         # steps asked for (walked = no fall in them)
+    steps: tuple         # per amplitude: fewest steps walked over the seeds (None: not run, a smaller one fell)
+    reasons: tuple       # per amplitude: the fall reason of the (first) seed walking the fewest steps ('' none)
+
+    @property
+    def walked(self) -> float:
+        """Largest amplitude (m) walked ``n_steps`` on every seed, every smaller one too (0.0: none)."""
+        best = 0.0
+        for a, k in zip(self.amplitudes, self.steps):
+            if k != self.n_steps:
+                break
+            best = a
+        return best
+
+    def cell(self, i: int) -> str:
+        """Amplitude ``i``'s cell: ``N`` walked, ``k; reason`` (fewest steps, how), ``-`` not run."""
+        k = self.steps[i]
+        return "-" if k is None else (f"{k}" if k == self.n_steps else f"{k}; {self.reasons[i]}")
+
+
+def terrain_walk(walk: Callable, amplitudes, seeds: int, n_steps: int) -> TerrainWalk:
+    """:class:`TerrainWalk` of ``walk(terrain, n_steps) -> (steps walked, fall reason or '')``.
+
+    ``walk`` is a walker's closed loop on its 1 ms simulator given the
+    terrain (:func:`run_on_simulator`).  Amplitudes are run in ascending
+    order; after the first at which a seed fell, the larger ones are not run.
+    """
+    amps = tuple(sorted(float(a) for a in amplitudes))
+    steps, reasons, stop = [], [], False
+    for a in amps:
+        if stop:
+            steps.append(None)
+            reasons.append("")
+            continue
+        k, why = min((walk(pert.Terrain.random(a, seed), n_steps) for seed in range(seeds)), key=lambda r: r[0])
+        steps.append(k)
+        reasons.append(why)
+        stop = k < n_steps
+    return TerrainWalk(amps, int(seeds), int(n_steps), tuple(steps), tuple(reasons))
+
+
 # --- the report ------------------------------------------------------------------
 
 @dataclass
@@ -285,6 +336,7 @@ class PolicyResult:
     v: float
     forward_speed: float          # m/s at the equilibrium
     sim_checks: list = field(default_factory=list, kw_only=True)   # (label, step map ok, simulator ok)
+    terrain_walk: TerrainWalk | None = field(default=None, kw_only=True)   # seeded terrain (:func:`terrain_walk`)
 
 
 def ge(value, scan_end, fmt: str = ".3f") -> str:
@@ -365,6 +417,27 @@ class Report:
                    for who, c in [(w, c) for w, c in checks if c[1] != c[2]][:limit]))
         if not gap:
             self.add("")
+
+    def terrain(self, results, title: str = "Seeded random terrain"):
+        """The terrain section: per policy, steps walked before a fall at each amplitude (``r.terrain_walk``).
+
+        Nothing when no result has a :class:`TerrainWalk`.
+        """
+        rows = [r for r in results if getattr(r, "terrain_walk", None) is not None]
+        if not rows:
+            return
+        t = rows[0].terrain_walk
+        self.section(title, (
+            f"Closed loop on the 1 ms simulator from x*, on `Terrain.random(a, seed)` (each step's foothold "
+            f"height change uniform in [-a, a] m; seeds 0-{t.seeds - 1}), for {t.n_steps} steps. A cell: the "
+            f"fewest steps walked over the seeds, `{t.n_steps}` = every seed walked them, else with the fall "
+            "reason of the seed that walked them; `-` = not run (a smaller amplitude already fell). *Walked*: the largest "
+            f"amplitude walked {t.n_steps} steps on every seed, with every smaller one (`>=`: the largest "
+            "amplitude run)."))
+        self.policy_table(rows, [f"a = {a * 1000:g} mm" for a in t.amplitudes] + ["walked (mm)"],
+                          lambda i, r: [r.terrain_walk.cell(j) for j in range(len(t.amplitudes))]
+                          + [(">= " if r.terrain_walk.steps[-1] == t.n_steps else "")
+                             + f"{r.terrain_walk.walked * 1000:g}"], "---:|" * (len(t.amplitudes) + 1))
 
     def text(self, strip: bool = False) -> str:
         text = "\n".join(self.lines)

@@ -37,6 +37,13 @@ over ``s_m s_l`` (exact for mass and torque; for the leg the 1 ms grid and the
 4 s step limit are rescaled, a 1e-6 difference checked by a test against
 ``ModelMismatch(...).apply(RollParams())``).  Push thresholds of a few
 policies are re-run on the 1 ms RollSimulator.  Seeded and deterministic.
+
+Terrain (:func:`terrain_walks`): the closed loop on the 1 ms
+:class:`walker_sim.simulator.RollSimulator` from x* on ``Terrain.random(a,
+seed)`` (the swing foot lands on a foothold ``dh`` above or below the stance
+foot: ``docs/roll_model.md``, "Terrain"), the fewest steps walked before a
+fall over the seeds at each amplitude (:func:`.core.terrain_walk`).  The
+step map is flat ground, so this section is the simulator's alone.
 """
 from __future__ import annotations
 
@@ -52,7 +59,8 @@ from walker_sim.models import roll
 from walker_sim.models.roll import RollParams
 from ...problems.roll import clip_action, policy_actions
 from .core import Figures, Loop, PolicyResult, Report, SpecBase, Threshold, bracket, closed_loop, extreme, \
-    holds_speed, intervals, inward as _inward, most_common, run_on_simulator, run_parts, scan_thresholds, unit_noise
+    holds_speed, intervals, inward as _inward, most_common, run_on_simulator, run_parts, scan_thresholds, \
+    terrain_walk, unit_noise
 
 P = RollParams()
 CONTROLLERS = ("dp",)
@@ -81,8 +89,12 @@ class RollRobustnessSpec(SpecBase):
     scan: int = 16
     refine: int = 11
     sim_check_v: tuple = (1.0, 3.0, 7.0)  # policies whose push thresholds are re-run on the 1 ms simulator
+    terrain_amplitudes: tuple = (0.005, 0.01, 0.02, 0.03, 0.05)   # m, seeded random terrain (1 ms simulator)
+    terrain_seeds: int = 2           # terrain seeds 0 .. terrain_seeds-1
+    terrain_steps: int = 20          # steps asked for on terrain
 
-    QUICK = dict(steps=20, basin_stride=2, basin_pitch_rates=11, seeds=3, scan=11, refine=6, sim_check_v=())
+    QUICK = dict(steps=20, basin_stride=2, basin_pitch_rates=11, seeds=3, scan=11, refine=6, sim_check_v=(),
+                 terrain_amplitudes=(0.01,), terrain_seeds=1, terrain_steps=8)
     NO_SIM_CHECK = dict(sim_check_v=())
 
 
@@ -350,7 +362,37 @@ def evaluate_library(library, spec: RollRobustnessSpec = RollRobustnessSpec(), p
         out.append(evaluate_policy(pol, spec, params, any(abs(pol.v - v) < 1e-9 for v in spec.sim_check_v)))
         if progress:
             progress("dp", pol.v)
+    terrain_walks(library.policies, out, spec, params, progress)
     return out
+
+
+# --- seeded terrain (the 1 ms simulator) -----------------------------------------
+
+def walk_terrain(law, x_star: float, terrain, n_steps: int, params: RollParams = P) -> tuple:
+    """(steps walked, fall reason or '') of the closed loop on ``RollSimulator`` from (x*, 0, 0) on ``terrain``."""
+    from walker_sim.simulator import RollSimulator
+    sim = RollSimulator(params, x_star, 0.0, 0.0, terrain=terrain)
+
+    def answer():
+        x = np.array([[sim.last_top_rate, *sim.last_top_roll]])
+        phi, phr, tau = clip_action(*(float(a[0]) for a in policy_actions(law, x, params)), params)
+        sim.set_action(phi, tau, phr)
+
+    answer()
+    why = run_on_simulator(sim, answer, n_steps, params.max_step_time, lambda ev: None,
+                           timeout=roll.REASONS[roll.NO_TOP])
+    return sim.step, why
+
+
+def terrain_walks(pols, results, spec: RollRobustnessSpec, params: RollParams = P, progress=None) -> None:
+    """Each result's ``terrain_walk`` (:func:`.core.terrain_walk` of :func:`walk_terrain`); none without amplitudes."""
+    if not spec.terrain_amplitudes:
+        return
+    for pol, res in zip(pols, results):
+        res.terrain_walk = terrain_walk(partial(walk_terrain, pol, res.x_star, params=params),
+                                        spec.terrain_amplitudes, spec.terrain_seeds, spec.terrain_steps)
+        if progress:
+            progress("terrain", pol.v)
 
 
 # --- the report ----------------------------------------------------------------
@@ -417,8 +459,8 @@ def format_report(results: list, spec: RollRobustnessSpec, seconds: float, comma
             "(`policies/roll`) started at its equilibrium TOP state x* = (w*, 0, 0); "
             f"the closed loop is the exact vectorised step map, {spec.steps} steps. *Recovered* = no fall and, at "
             f"each of the last {spec.settle} TOPs, within {spec.tol_pitch_rate} rad/s of w*, {spec.tol_roll} rad of "
-            f"upright and {spec.tol_roll_rate} rad/s of zero roll rate. Terrain is not covered: this walker's "
-            "touchdown guard assumes flat ground.\n")
+            f"upright and {spec.tol_roll_rate} rad/s of zero roll rate. Terrain is not covered by these step-map "
+            "metrics (the step map is flat ground): it has its own section, on the 1 ms simulator.\n")
     rep.findings(findings(results, spec))
     rep.add(f"## Protocol\n\n* Thresholds: {spec.scan} points over the range, then {spec.refine} over the first "
             "failing interval; the value is the largest with everything below it passing, `>=` where nothing "
@@ -459,6 +501,7 @@ def format_report(results: list, spec: RollRobustnessSpec, seconds: float, comma
     table("Model mismatch tolerated (simulated / nominal)", ["mass", "leg length", "torque limit"],
           lambda r: [_inward(*r.mass, 3), _inward(*r.leg_length, 3),
                      f">= {r.torque_limit.value:.3f}"])
+    rep.terrain(results, "Seeded random terrain (1 ms simulator)")
     vs = ", ".join(sorted({f"{r.v:g}" for r in results if r.sim_checks}, key=float))
     rep.cross_check([(f"v={r.v:g}", c) for r in results for c in r.sim_checks], lambda agree, n: (
         f"Each push threshold of v = {vs} at 0.97x and 1.03x, re-run on "

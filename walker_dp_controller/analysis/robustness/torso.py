@@ -72,8 +72,15 @@ simulator step per candidate push); each mismatched walker needs its own
 loop.  The push thresholds of a few policies, and the first failing push
 beyond each, are re-run on the 1 ms simulator for all N steps
 (:func:`sim_checks`).
-Everything is seeded and deterministic.  Terrain is not covered: the torso
-walker's touchdown guard theta = phi/2 assumes flat ground.
+Everything is seeded and deterministic.
+
+Terrain (:func:`terrain_walks`): the closed loop on the 1 ms
+:class:`walker_sim.simulator.TorsoSimulator` from x* on
+``Terrain.random(a, seed)`` (the touchdown guard and impact of a foothold
+``dh`` above or below the stance foot: ``docs/torso_model.md``, "Terrain"),
+the fewest steps walked before a fall over the seeds at each amplitude
+(:func:`.core.terrain_walk`).  The step map is flat ground, so this section
+is the simulator's alone.
 """
 from __future__ import annotations
 
@@ -88,7 +95,7 @@ from walker_sim import perturbations as pert
 from walker_sim.models import torso
 from walker_sim.models.torso import TorsoParams
 from .core import Figures, PolicyResult, Report, SpecBase, closed_loop, dash as _r, ge as _ge, \
-    holds_speed, inward as _inward, run_on_simulator, run_parts, scan_thresholds, unit_noise
+    holds_speed, inward as _inward, run_on_simulator, run_parts, scan_thresholds, terrain_walk, unit_noise
 
 P = TorsoParams()
 CONTROLLERS = ("dp",)
@@ -116,8 +123,12 @@ class TorsoRobustnessSpec(SpecBase):
     refine: int = 11                # points of the fine scan
     sim_check: bool = True          # re-run push thresholds on the 1 ms simulator
     sim_check_v: tuple = (1.0, 5.0, 10.0)  # policies (v) re-run there
+    terrain_amplitudes: tuple = (0.005, 0.01, 0.02, 0.03, 0.05)   # m, seeded random terrain (1 ms simulator)
+    terrain_seeds: int = 2          # terrain seeds 0 .. terrain_seeds-1
+    terrain_steps: int = 20         # steps asked for on terrain
 
-    QUICK = dict(steps=15, basin_rates=11, basin_torso=5, seeds=3, mass_range=(0.5, 2.0), leg_range=(0.9, 1.1),
+    QUICK = dict(terrain_amplitudes=(0.01,), terrain_seeds=1, terrain_steps=8,
+                 steps=15, basin_rates=11, basin_torso=5, seeds=3, mass_range=(0.5, 2.0), leg_range=(0.9, 1.1),
                  mismatch_points=1, scan=11, refine=6, sim_check=False)
     NO_SIM_CHECK = dict(sim_check_v=())
 
@@ -450,7 +461,36 @@ def evaluate_library(library, spec: TorsoRobustnessSpec = TorsoRobustnessSpec(),
             note("sim_check", res.v)
             res.sim_checks = sim_checks(pol, res, spec, params)
         out.append(res)
+    terrain_walks(pols, xs, out, spec, params, note)
     return out
+
+
+# --- seeded terrain (the 1 ms simulator) -----------------------------------------
+
+def walk_terrain(policy, x0, terrain, n_steps: int, params: TorsoParams = P) -> tuple:
+    """(steps walked, fall reason or '') of the closed loop on ``TorsoSimulator`` from x0 = (omega, psi, nu) on ``terrain``."""
+    from walker_sim.simulator import TorsoSimulator
+    sim = TorsoSimulator(_loose(params), *(float(a) for a in x0), terrain=terrain)
+
+    def answer():
+        phi, tau, psid = (float(a[0]) for a in actions([policy], [0], [sim.omega], [sim.psi], None, params))
+        sim.set_action(phi, tau, psid)
+
+    answer()
+    why = run_on_simulator(sim, answer, n_steps, params.max_step_time, lambda ev: None,
+                           timeout=torso.REASONS[torso.NO_TOP])
+    return sim.step, why
+
+
+def terrain_walks(pols, xs, results, spec: TorsoRobustnessSpec, params: TorsoParams = P, note=None) -> None:
+    """Each result's ``terrain_walk`` (:func:`.core.terrain_walk` of :func:`walk_terrain`); none without amplitudes."""
+    if not spec.terrain_amplitudes:
+        return
+    for pol, x, res in zip(pols, xs, results):
+        if note:
+            note("terrain", res.v)
+        res.terrain_walk = terrain_walk(partial(walk_terrain, pol, x, params=params), spec.terrain_amplitudes,
+                                        spec.terrain_seeds, spec.terrain_steps)
 
 
 # --- the 1 ms simulator --------------------------------------------------------
@@ -660,7 +700,8 @@ def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, comm
         f"{spec.tol_torso} rad of x* after N steps. Metrics: basin of attraction, {push}, TOP noise, model mismatch "
         "(definitions: module docstring of `walker_dp_controller.analysis.robustness.torso`). Thresholds: a scan "
         f"then a finer scan of the first failing interval ({spec.scan} then {spec.refine} points). Terrain is not "
-        "covered for the torso walker: its touchdown guard theta = phi/2 assumes flat ground.", "")
+        "covered by these step-map metrics (the step map is flat ground): it has its own section, on the 1 ms "
+        "simulator.", "")
     add(f"Protocol: `{spec.to_dict()}`", "")
     rep.section("Basin of attraction", f"Grid: {spec.basin_rates} pitch rates over [0, 3] rad/s x {spec.basin_torso} "
                 f"torso angles over the table's axis, torso at rest. ![basin](figures/{figure_prefix}_basin.png)")
@@ -704,6 +745,7 @@ def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, comm
     rep.policy_table(results, ["noise sigma (rad/s)", "mass x", "leg length x", "torque limit x"],
                      lambda i, r: [_ge(r.noise, spec.noise_max), _inward(*r.mass), _inward(*r.leg_length),
                                    f"{r.torque_limit:.3f}"], "---:|" * 4)
+    rep.terrain(results, "Seeded random terrain (1 ms simulator)")
     rep.findings(findings(results, spec))
     checks = [(f"v={r.v:g}", c) for r in results for c in r.sim_checks]
     rep.cross_check(checks, lambda agree, n: (
