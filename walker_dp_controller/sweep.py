@@ -7,20 +7,22 @@ per desired velocity) followed by metrics, with the cells run as independent
 ``dask.distributed`` tasks on an embedded :class:`~distributed.LocalCluster`
 or on a user's scheduler.
 
-A spec (YAML: ``sweeps/tiny.yaml``, every key explained in ``docs/sweep.md``) names
-the ``model`` (a walker of ``SWEEP_MODELS``), the ``velocities`` v solved in every
-cell, the closed-loop ``schedule`` (its ``velocities``, each one of those, and
-``hold``; default: Fig. 6), the settings held ``fixed`` and those swept as
-``axes`` (the cells are their product), the ``solver`` (``discount``,
-``method``) and the ``metrics`` (default: equilibria, settle, energy, falls).
+A spec (YAML: ``sweeps/tiny.yaml``, ``sweeps/torso_tiny.yaml``, ``sweeps/roll_tiny.yaml``, every
+key explained in ``docs/sweep.md``) names the ``model`` (a walker of ``SWEEP_MODELS``: planar,
+torso, torso-vertical, roll), the ``velocities`` v solved in every cell, the closed-loop
+``schedule`` (its ``velocities``, each one of those, and ``hold``; default: the walker's own,
+:attr:`SweepModel.schedule`), the settings held ``fixed`` and those swept as ``axes`` (the cells
+are their product), the ``solver`` (``discount``, ``method``) and the ``metrics`` (default:
+equilibria, settle, energy, falls).
 
-The settings of the planar model are :data:`PLANAR_SETTINGS` (name, unit,
-valid range, meaning); only ratios of the weights shape a policy, so
-``velocity`` is best held fixed while ``torque`` and ``swing`` are swept.
-The sweepable models are the registered walkers (:mod:`walker_sim.walkers`)
-whose body has a :class:`SweepModel` factory in ``SWEEP_BODIES``; a metric
-is a :class:`Metric` of the model's ``metrics`` (it declares its columns, so
-the table header is known before any cell runs).
+Each walker's settings (name, unit, valid range, meaning) are :data:`PLANAR_SETTINGS`,
+:data:`TORSO_SETTINGS` and :data:`ROLL_SETTINGS`; only ratios of the weights shape a policy, so
+``velocity`` is best held fixed while the others are swept.  The sweepable models are the
+registered walkers (:mod:`walker_sim.walkers`) whose body has a :class:`SweepModel` factory in
+``SWEEP_BODIES``; a metric is a :class:`Metric` of the model's ``metrics`` (it declares its
+columns, so the table header is known before any cell runs).  The metrics are one set of
+functions for every walker: :func:`equilibria_metric` builds a walker's from its state and
+action names, and the closed loop is the walker's schedule loop.
 
 Engine and results (``DIR/results.csv``, one row per (cell, velocity),
 floats as ``repr``, appended as cells finish and sorted at the end;
@@ -49,6 +51,7 @@ import numpy as np
 
 from walker_sim import walkers
 
+from .closed_loop import FIG6_HOLD, FIG6_SCHEDULE
 from .problems import module_of
 from .problems.base import PLANAR_KEYS
 
@@ -111,7 +114,7 @@ class Metric:
 
 @dataclass
 class CellContext:
-    """What a metric sees: the cell's config, its policies and the model objects."""
+    """What a metric sees: the cell's config, its problem and policies, and the walks from standing."""
 
     cell: dict
     params: object
@@ -119,6 +122,8 @@ class CellContext:
     fell_from_standing: dict  # v -> bool
     schedule: tuple
     hold: float
+    problem: object = None  # the cell's Problem (its state and action names, fixed_point)
+    walks: dict = field(default_factory=dict)   # v -> the 1 ms run walking from standing (SweepModel.walk_s)
     cache: dict = field(default_factory=dict)  # shared between metrics of one cell (e.g. the closed-loop run)
 
 
@@ -130,15 +135,30 @@ class SweepModel:
     problem module, :func:`walker_dp_controller.problems.module_of`) with the
     cell's settings replaced in its ``weights``, ``params`` and ``grid``;
     ``check(problem, where)`` raises SweepError for one the solver cannot
-    take, ``where`` naming the cell.
+    take, ``where`` naming the cell.  ``schedule`` is the default closed-loop
+    schedule (velocities, hold in s); ``walk_s`` > 0 walks every policy from
+    standing for that long on the 1 ms simulator (falls, the cycle it ends on;
+    0: the walker's equilibrium hook already walks from standing, the planar
+    one); ``near_walk``: each fixed point is found from where that walk ends
+    (``Problem.equilibrium_near``, one policy at a time) rather than by the
+    design pipeline's ``Problem.equilibria`` (the roll walker's is a search
+    from a fixed guess, per policy, at about twice the step-map calls);
+    ``build(problem)`` makes a cell's transition table (None:
+    ``problem.build_table()``); ``report_columns`` are (cell column, header)
+    pairs the report's tables add for this walker.
     """
 
     walker: walkers.Walker
     settings: dict            # name -> Setting
     metrics: list             # Metric, in column order
     check: Callable
-    default_metrics: tuple = ()   # names computed when a spec does not list `metrics`
+    default_metrics: tuple = ("equilibria", "settle", "energy", "falls")  # when a spec lists no `metrics`
     unused: dict = field(default_factory=dict)  # setting names this model does not use -> why (the error says)
+    schedule: tuple = (FIG6_SCHEDULE, FIG6_HOLD)
+    walk_s: float = 0.0
+    near_walk: bool = False
+    build: Callable | None = None
+    report_columns: tuple = ()
 
     @property
     def name(self) -> str:
@@ -151,6 +171,11 @@ class SweepModel:
         for name, val in values.items():
             groups[self.settings[name].group][self.settings[name].field] = val
         return replace(base, **{g: replace(getattr(base, g), **kw) for g, kw in groups.items()})
+
+    def build_table(self, problem):
+        """The transition table of a cell's problem, as the design pipeline solves on it."""
+        table = self.build(problem) if self.build else problem.build_table()
+        return problem.prepare_table(table)
 
     def group_of(self, values: dict) -> tuple:
         """What a cell's transition table and (unweighted) cost terms depend on: the walker, its
@@ -183,40 +208,112 @@ class SweepModel:
                 *(c for m in ms for c in m.velocity_columns), *(c for m in ms for c in m.cell_columns)]
 
 
-def design_policy(problem, table, terms, v, options):
-    """(policy, fell_from_standing): one v of :func:`walker_dp_controller.design.design_library`, from
-    the cell's table and cost terms, except that a policy falling walking from standing is kept and
-    flagged (its equilibrium is nan)."""
+def design_policies(problem, table, terms, velocities, options, equilibria: bool = True) -> tuple:
+    """({v: policy}, {v: fell_from_standing}): :func:`walker_dp_controller.design.design_library` on the
+    cell's table and cost terms (every v solved, refined and its equilibrium found together, as the
+    pipeline does), except that a policy whose equilibrium search falls walking from standing is kept
+    and flagged (its equilibrium is nan).  ``equilibria=False`` leaves every equilibrium nan, for the
+    caller to find (:func:`near_walk_equilibria`)."""
     from .design import solve_all
     from .policy import PolicyTable
-    ((values, pi, iterations, _),) = solve_all(table, problem, terms, [v], options)
-    ((values, acts, info),) = problem.refine(table, [v], [(values, pi)], options)
-    pol = PolicyTable(
-        model=problem.model, v=float(v), state_names=problem.state_names,
-        state_axes=table.state_grid.axes, action_names=problem.action_names,
-        actions={n: acts[:, i] for i, n in enumerate(problem.action_names)}, value=values,
-        metadata=dict(problem.metadata(options), **problem.policy_metadata(table, pi),
-                      solver={"method": options.method, "iterations": iterations, **info}))
+    vs = list(velocities)
+    solves = solve_all(table, problem, terms, vs, options)
+    solved = [(values, pi) for values, pi, _, _ in solves]
+    refined = problem.refine(table, vs, solved, options)
+    meta = problem.metadata(options)
+    pols = [PolicyTable(
+        model=problem.model, v=float(v), state_names=problem.state_names, state_axes=table.state_grid.axes,
+        action_names=problem.action_names, actions={n: acts[:, i] for i, n in enumerate(problem.action_names)},
+        value=values, metadata=dict(meta, **problem.policy_metadata(table, pi),
+                                    solver={"method": options.method, "iterations": its, **info}))
+        for v, (_, pi), (values, acts, info), (_, _, its, _) in zip(vs, solved, refined, solves)]
+    nan_eq = {**dict.fromkeys(PLANAR_KEYS, float("nan")), "stable": False}
     try:
-        pol.metadata["equilibrium"] = problem.equilibria([pol], table, [(values, pi)])[0]
-        return pol, False
-    except RuntimeError:
-        pol.metadata["equilibrium"] = {**dict.fromkeys(PLANAR_KEYS, float("nan")), "stable": False}
-        return pol, True
+        eqs = problem.equilibria(pols, table, solved) if equilibria else [dict(nan_eq) for _ in pols]
+        fell = [False] * len(vs)
+    except RuntimeError:   # one of them falls: find which, one by one
+        eqs, fell = [], []
+        for pol, s in zip(pols, solved):
+            try:
+                eqs.append(problem.equilibria([pol], table, [s])[0])
+                fell.append(False)
+            except RuntimeError:
+                eqs.append(dict(nan_eq))
+                fell.append(True)
+    for pol, eq in zip(pols, eqs):
+        pol.metadata["equilibrium"] = eq
+    return dict(zip(vs, pols)), dict(zip(vs, fell))
 
 
-# --- the planar model -------------------------------------------------------
+def standing_walks(model: "SweepModel", policies: dict, params) -> dict:
+    """{v: the 1 ms closed-loop run of policy v alone from standing, ``model.walk_s`` seconds}: the
+    walker's schedule loop (:func:`walker_dp_controller.analysis.compare.schedule_loop`) with a
+    one-entry schedule."""
+    from .analysis.compare import schedule_loop
+    from .closed_loop import run_schedule
+    from .policy import PolicyLibrary
+    loop, lib = schedule_loop(model.name), PolicyLibrary(list(policies.values()))
+    return {v: run_schedule(lib, (v,), model.walk_s, params=params, loop=loop) for v in policies}
+
+
+def walk_guess(run, problem) -> dict:
+    """The last TOP of a walk as an equilibrium-shaped guess: ``top_<state>`` and the actions taken
+    there, for those the run logs."""
+    names = ["top_" + n for n in problem.state_names] + list(problem.action_names)
+    return {n: float(getattr(run, n)[-1]) for n in names if getattr(run, n, None) is not None and len(getattr(run, n))}
+
+
+def near_walk_equilibria(problem, policies: dict, walks: dict) -> None:
+    """Each standing policy's fixed point from where its walk from standing ends (``equilibrium_near``)."""
+    for v, pol in policies.items():
+        if not walks[v].fell:
+            pol.metadata["equilibrium"] = problem.equilibrium_near(pol, walk_guess(walks[v], problem))
+
+
+# --- settings and checks ------------------------------------------------------
+
+def _weights(cost: str, torso: bool = False) -> tuple:
+    """The cost weights of ``cost`` (an equation) as settings; ``torso``: with eq. (5)'s torso weight."""
+    out = [Setting("torque", "weights", "torque", "", 0.0, 1e6, description=f"w_torque of {cost} (paper 10)"),
+           Setting("swing", "weights", "swing", "", 0.0, 1e6, description=f"w_swing of {cost} (paper 1)"),
+           Setting("velocity", "weights", "velocity", "", 0.0, 1e6, lo_open=True,
+                   description=f"w_velocity of {cost} (paper 10)")]
+    if torso:
+        out.append(Setting("torso", "weights", "torso", "", 0.0, 1e6,
+                           description="w_torso of eq. (5), on the squared torso target (paper 100)"))
+    return tuple(out)
+
+
+def _limit(name: str, field_: str, hi: float, what: str) -> Setting:
+    return Setting(name, "params", field_, "N m" if "torque" in name else "rad", 0.0, hi, lo_open=True,
+                   description=what)
+
+
+def _divides(where: str, steps) -> None:
+    """SweepError unless each (name, step, span, what) step divides its span."""
+    for name, step, span, what in steps:
+        if abs(span / step - round(span / step)) > 1e-6:
+            raise SweepError(f"{where}: {name} = {step:g} does not divide its range {span:g} ({what}); "
+                             f"pick a step that does")
+
+
+def _two_or_more(where: str, axes, names: str) -> None:
+    if min(len(a) for a in axes) < 2:
+        raise SweepError(f"{where}: the grid steps leave fewer than 2 values on an axis; use a smaller {names}")
+
+
+def _step_angle_span(where: str, grid, p) -> None:
+    if not 0 < grid.step_angle_min < grid.step_angle_max < p.max_step_angle:
+        raise SweepError(f"{where}: the step angles need 0 < step_angle_min < step_angle_max < "
+                         f"{p.max_step_angle:g} rad; got {grid.step_angle_min:g} .. {grid.step_angle_max:g}")
+
 
 PLANAR_SETTINGS = {s.name: s for s in (
-    Setting("torque", "weights", "torque", "", 0.0, 1e6, description="w_torque of eq. (3) (paper 10)"),
-    Setting("swing", "weights", "swing", "", 0.0, 1e6, description="w_swing of eq. (3) (paper 1)"),
-    Setting("velocity", "weights", "velocity", "", 0.0, 1e6, lo_open=True,
-            description="w_velocity of eq. (3) (paper 10)"),
+    *_weights("eq. (3)"),
     Setting("mass", "params", "mass", "kg", 0.0, 1e3, lo_open=True, description="hip point mass (paper 1 kg)"),
     Setting("leg_length", "params", "leg_length", "m", 0.0, 10.0, lo_open=True,
             description="leg length (paper 1 m)"),
-    Setting("torque_limit", "params", "max_ankle_torque", "N m", 0.0, 10.0, lo_open=True,
-            description="ankle torque bound |tau| (paper 1 N m)"),
+    _limit("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
     Setting("n_states", "grid", "n_states", "", 5, 2001, integer=True,
             description="pitch-rate grid points over [0, 3] rad/s (shipped 301)"),
     Setting("step_angle_step", "grid", "step_angle_step", "rad", 0.0, 0.25, lo_open=True,
@@ -232,15 +329,108 @@ PLANAR_UNUSED = {"torso": "the torso weight (eq. 5) does not enter the planar co
 def _planar_check(problem, where: str):
     """The planar grid's action steps must divide their ranges and leave 2 or more values each."""
     p, grid = problem.params, problem.grid
-    for name, span, what in (("step_angle_step", p.max_step_angle, "the step angles (0, 1) rad"),
-                             ("torque_step", 2 * p.max_ankle_torque, "the torques [-limit, limit] N m")):
-        step = getattr(grid, name)
-        if abs(span / step - round(span / step)) > 1e-6:
-            raise SweepError(f"{where}: {name} = {step:g} does not divide its range {span:g} ({what}); "
-                             f"pick a step that does")
-    if min(len(a) for a in grid.action_axes(p)) < 2:
-        raise SweepError(f"{where}: the grid steps leave fewer than 2 step angles or torques; "
-                         f"use a smaller step_angle_step / torque_step")
+    _divides(where, (("step_angle_step", grid.step_angle_step, p.max_step_angle, "the step angles (0, 1) rad"),
+                     ("torque_step", grid.torque_step, 2 * p.max_ankle_torque, "the torques [-limit, limit] N m")))
+    _two_or_more(where, grid.action_axes(p), "step_angle_step / torque_step")
+
+
+def _pitch_rates(shipped: int) -> Setting:
+    return Setting("n_pitch_rates", "grid", "n_pitch_rates", "", 3, 1001, integer=True,
+                   description=f"pitch-rate grid points over [0, 3] rad/s (shipped {shipped})")
+
+
+def _step_angles(lo: float, hi: float, step: float) -> tuple:
+    return (Setting("step_angle_min", "grid", "step_angle_min", "rad", 0.0, 1.0, lo_open=True,
+                    description=f"smallest step angle of the action grid (shipped {lo:g} rad)"),
+            Setting("step_angle_max", "grid", "step_angle_max", "rad", 0.0, 1.0, lo_open=True,
+                    description=f"largest step angle of the action grid, < 1 rad (shipped {hi:g} rad)"),
+            Setting("step_angle_step", "grid", "step_angle_step", "rad", 0.0, 0.5, lo_open=True,
+                    description=f"step-angle resolution (shipped {step:g} rad)"))
+
+
+TORSO_SETTINGS = {s.name: s for s in (
+    *_weights("eq. (5)", torso=True),
+    Setting("hip_mass", "params", "hip_mass", "kg", 0.0, 100.0, lo_open=True,
+            description="hip point mass (paper 0.5 kg)"),
+    Setting("torso_mass", "params", "torso_mass", "kg", 0.0, 100.0, lo_open=True,
+            description="torso point mass (paper 0.5 kg)"),
+    Setting("torso_length", "params", "torso_length", "m", 0.0, 5.0, lo_open=True,
+            description="hip to torso mass (paper 0.5 m)"),
+    Setting("leg_length", "params", "leg_length", "m", 0.0, 10.0, lo_open=True,
+            description="leg length (paper 1 m)"),
+    _limit("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
+    Setting("torso_kp", "params", "torso_kp", "N m/rad", 0.0, 1e4, lo_open=True,
+            description="P gain of the torso servo (190 N m/rad)"),
+    Setting("torso_kd", "params", "torso_kd", "N m s/rad", 0.0, 1e3,
+            description="D gain of the torso servo (20 N m s/rad)"),
+    _pitch_rates(121),
+    Setting("torso_state_step", "grid", "torso_state_step", "rad", 0.0, 0.7, lo_open=True,
+            description="torso-angle resolution of the TOP state over [-0.2, 0.5] rad (shipped 0.1)"),
+    Setting("torso_target_step", "grid", "torso_target_step", "rad", 0.0, 0.7, lo_open=True,
+            description="torso-target resolution over [-0.2, 0.5] rad (shipped 0.1)"),
+    *_step_angles(0.2, 0.98, 0.04),
+    Setting("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
+            description="ankle-torque resolution (shipped 0.2 N m)"),
+    Setting("refine_levels", "grid", "refine_levels", "", 0, 6, integer=True,
+            description="rounds of the local action search after the grid solve (shipped 3; 0: none)"),
+)}
+
+
+def _torso_check(problem, where: str):
+    """Step angles inside (0, 1) rad; the torque step divides [-limit, limit]; 0 (the upright torso,
+    the walker's start and the vertical target) on both torso axes; 2 or more values per axis."""
+    p, grid = problem.params, problem.grid
+    _step_angle_span(where, grid, p)
+    _divides(where, (("torque_step", grid.torque_step, 2 * p.max_ankle_torque, "the torques [-limit, limit] N m"),
+                     ("torso_state_step", grid.torso_state_step, -grid.torso_lo,
+                      f"the torso angles {grid.torso_lo:g} .. 0 rad: 0, the upright torso, must be on the grid"),
+                     ("torso_target_step", grid.torso_target_step, -grid.torso_lo,
+                      f"the torso targets {grid.torso_lo:g} .. 0 rad: 0, the vertical target, must be on the grid")))
+    phi, tau, psid = grid.action_axes(p, problem.vertical)
+    _two_or_more(where, (phi, tau, grid.state_grid(p).axes[1]) + ((psid,) if not problem.vertical else ()),
+                 "step (step_angle_step, torque_step, torso_state_step, torso_target_step)")
+
+
+ROLL_SETTINGS = {s.name: s for s in (
+    *_weights("eq. (4)"),
+    Setting("mass", "params", "mass", "kg", 0.0, 1e3, lo_open=True, description="hip point mass (paper 1 kg)"),
+    Setting("leg_length", "params", "leg_length", "m", 0.0, 10.0, lo_open=True,
+            description="leg length (paper 1 m)"),
+    _limit("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
+    _limit("step_roll_limit", "max_step_roll", 1.0, "lateral foot placement bound |step roll| (0.5 rad)"),
+    _pitch_rates(31),
+    Setting("roll_step", "grid", "roll_step", "rad", 0.0, 0.25, lo_open=True,
+            description="roll resolution of the TOP state over [-0.25, 0.25] rad (shipped 0.05)"),
+    Setting("roll_rate_step", "grid", "roll_rate_step", "rad/s", 0.0, 0.5, lo_open=True,
+            description="roll-rate resolution of the TOP state over [-0.5, 0.5] rad/s (shipped 0.1)"),
+    *_step_angles(0.2, 0.9, 0.05),
+    Setting("step_roll_step", "grid", "step_roll_step", "rad", 0.0, 1.0, lo_open=True,
+            description="step-roll resolution over [-limit, limit] (shipped 0.05 rad)"),
+    Setting("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
+            description="ankle-torque resolution (shipped 0.25 N m)"),
+)}
+ROLL_UNUSED = {"torso": "the torso weight (eq. 5) does not enter the roll cost (eq. 4); sweep it with a torso model"}
+
+
+def _roll_check(problem, where: str):
+    """Step angles inside (0, 1) rad; the symmetric axes' steps divide their half ranges (0 and both
+    bounds on the grid, as the mirror symmetry of the table needs); 2 or more values per axis."""
+    p, grid = problem.params, problem.grid
+    _step_angle_span(where, grid, p)
+    _divides(where, (("roll_step", grid.roll_step, p.max_roll, f"the rolls 0 .. {p.max_roll:g} rad"),
+                     ("roll_rate_step", grid.roll_rate_step, p.max_roll_rate,
+                      f"the roll rates 0 .. {p.max_roll_rate:g} rad/s"),
+                     ("step_roll_step", grid.step_roll_step, p.max_step_roll, "the step rolls 0 .. limit rad"),
+                     ("torque_step", grid.torque_step, p.max_ankle_torque, "the torques 0 .. limit N m")))
+    _two_or_more(where, grid.action_axes(p), "step_angle_step / step_roll_step / torque_step")
+
+
+# --- metrics --------------------------------------------------------------------
+
+#: a policy's walk from standing ends on a cycle when its last CYCLE_TOPS TOP pitch rates spread over
+#: more than CYCLE_TOL (rad/s)
+CYCLE_TOPS = 10
+CYCLE_TOL = 0.01
 
 
 def energy_per_metre(step_angle, ankle_torque, leg_length):
@@ -262,29 +452,67 @@ def energy_per_metre(step_angle, ankle_torque, leg_length):
     return float(np.sum(np.abs(tau * phi)) / dist)
 
 
-def _metric_equilibria(ctx: CellContext):
-    """Steady state of each policy reached from standing, and the cell's speed range."""
+def walk_end(run) -> dict:
+    """Where a walk from standing ends: ``cycle_amplitude``, the spread (max - min) of its last
+    CYCLE_TOPS TOP pitch rates (rad/s), and ``on_cycle`` (1 when that spread exceeds CYCLE_TOL)."""
+    tail = np.asarray(run.top_pitch_rate[-CYCLE_TOPS:], dtype=float)
+    amp = float(np.ptp(tail)) if tail.size else float("nan")
+    return {"cycle_amplitude": amp, "on_cycle": int(not amp <= CYCLE_TOL)}
+
+
+def _metric_equilibria(ctx: CellContext, extras=(), cell_extras=()):
+    """Fixed point of each policy (TOP state ``top_<state>`` and actions by name, ``Problem.fixed_point``),
+    where its walk from standing ends, and the cell's speed range."""
+    problem = ctx.problem
+    states = ["top_" + n for n in problem.state_names]
     per_v = {}
     for v, pol in ctx.policies.items():
-        e = pol.equilibrium
         if ctx.fell_from_standing[v]:
-            per_v[v] = {**dict.fromkeys(PLANAR_METRICS[0].velocity_columns), "fell_from_standing": 1}
-        else:
-            per_v[v] = {"fell_from_standing": 0, **{k: e[k] for k in PLANAR_KEYS}, "stable": int(e["stable"]),
-                        "energy_per_metre": energy_per_metre(e["step_angle"], e["ankle_torque"],
-                                                             ctx.params.leg_length)}
-    speeds = [d["forward_speed"] for d in per_v.values() if not d["fell_from_standing"]]
+            per_v[v] = {"fell_from_standing": 1}          # the other columns blank
+            continue
+        e = pol.equilibrium
+        x, u = problem.fixed_point(e)
+        d = {"fell_from_standing": 0, **dict(zip(states, x)), "forward_speed": e["forward_speed"],
+             **dict(zip(problem.action_names, u)), "step_time": e["step_time"], "stable": int(e["stable"]),
+             **{k: e[k] for k in extras}}
+        if v in ctx.walks:
+            d.update(walk_end(ctx.walks[v]))
+        d["energy_per_metre"] = energy_per_metre(d["step_angle"], d["ankle_torque"], ctx.params.leg_length)
+        per_v[v] = d
+    ok = [d for d in per_v.values() if not d["fell_from_standing"]]
+    speeds = [d["forward_speed"] for d in ok]
     lo, hi = (min(speeds), max(speeds)) if speeds else (None, None)
-    return {"speed_min": lo, "speed_max": hi, "speed_range": hi - lo if speeds else None,
-            "policies_falling": sum(int(f) for f in ctx.fell_from_standing.values())}, per_v
+    cell = {"speed_min": lo, "speed_max": hi, "speed_range": hi - lo if speeds else None,
+            "policies_falling": sum(int(f) for f in ctx.fell_from_standing.values())}
+    if ctx.walks:
+        cell["policies_on_cycle"] = sum(d["on_cycle"] for d in ok)
+    for name, col, reduce in cell_extras:
+        cell[name] = reduce(d[col] for d in ok) if ok else None
+    return cell, per_v
+
+
+def equilibria_metric(walker, extras=(), walk=False, cell_extras=()) -> Metric:
+    """The ``equilibria`` metric of a walker: per v ``fell_from_standing``, ``top_<state>`` of its
+    state names, ``forward_speed``, its actions, ``step_time``, ``stable``, the equilibrium's own
+    ``extras``, with ``walk`` the walk's ``cycle_amplitude`` and ``on_cycle``, and
+    ``energy_per_metre``; per cell the speed range, ``policies_falling``, with ``walk``
+    ``policies_on_cycle``, and ``cell_extras`` (name, per-v column, reduction over the policies)."""
+    per_v = ("fell_from_standing", *("top_" + n for n in walker.state_names), "forward_speed",
+             *walker.action_names, "step_time", "stable", *extras,
+             *(("cycle_amplitude", "on_cycle") if walk else ()), "energy_per_metre")
+    cell = ("speed_min", "speed_max", "speed_range", "policies_falling",
+            *(("policies_on_cycle",) if walk else ()), *(name for name, _, _ in cell_extras))
+    return Metric("equilibria", per_v, cell, partial(_metric_equilibria, extras=extras, cell_extras=cell_extras))
 
 
 def _schedule_run(ctx: CellContext):
     if "run" not in ctx.cache:
+        from .analysis.compare import schedule_loop
         from .closed_loop import run_schedule
         from .policy import PolicyLibrary
         lib = PolicyLibrary(list(ctx.policies.values()))
-        ctx.cache["run"] = run_schedule(lib, ctx.schedule, ctx.hold, params=ctx.params)
+        ctx.cache["run"] = run_schedule(lib, ctx.schedule, ctx.hold, params=ctx.params,
+                                        loop=schedule_loop(ctx.cell["model"]))
     return ctx.cache["run"]
 
 
@@ -348,23 +576,58 @@ def _metric_push(ctx: CellContext):
             for k in ("push_forward", "push_backward")}, per_v
 
 
-PLANAR_METRICS = [
-    Metric("equilibria", ("fell_from_standing", "top_pitch_rate", "forward_speed", "step_angle",
-                          "ankle_torque", "step_time", "stable", "energy_per_metre"),
-           ("speed_min", "speed_max", "speed_range", "policies_falling"), _metric_equilibria),
-    Metric("settle", ("settle_steps", "schedule_segments"),
-           ("settle_steps_total", "settle_steps_penalised", "unsettled_segments", "schedule_fell"),
-           _metric_settle),
-    Metric("energy", (), ("schedule_energy_per_metre", "schedule_distance"), _metric_energy),
-    Metric("falls", (), ("falls",), _metric_falls),
-    Metric("push", ("push_forward", "push_backward"), ("push_forward_min", "push_backward_min"),
-           _metric_push),
-]
+def _common_metrics(walker, **equilibria) -> list:
+    """The metrics every walker has: its equilibria, then settle, energy and falls."""
+    return [equilibria_metric(walker, **equilibria),
+            Metric("settle", ("settle_steps", "schedule_segments"),
+                   ("settle_steps_total", "settle_steps_penalised", "unsettled_segments", "schedule_fell"),
+                   _metric_settle),
+            Metric("energy", (), ("schedule_energy_per_metre", "schedule_distance"), _metric_energy),
+            Metric("falls", (), ("falls",), _metric_falls)]
+
+
+PLANAR_METRICS = _common_metrics(walkers.get("planar")) + [
+    Metric("push", ("push_forward", "push_backward"), ("push_forward_min", "push_backward_min"), _metric_push)]
+
+#: seconds each policy of a torso or roll cell walks from standing on the 1 ms simulator
+WALK_S = 15.0
+_ON_CYCLE = ("policies_on_cycle", "on a cycle")
+
+
+def _torso_model(walker) -> SweepModel:
+    """torso and torso-vertical: eq. (5); the vertical set holds the torso target at 0, so neither
+    the torso weight nor the target resolution enters it."""
+    from .analysis.compare import HOLD, LONG_HOLD
+    vertical = walker.name != "torso"
+    why = f"{walker.name} holds the torso target at 0"
+    unused = ({"torso": f"{why}, so the torso term of eq. (5) is 0; sweep it with --model torso",
+               "torso_target_step": f"{why}: it has no torso-target axis"} if vertical else {})
+    settings = {k: s for k, s in TORSO_SETTINGS.items() if k not in unused}
+    return SweepModel(walker, settings=settings, check=_torso_check, unused=unused,
+                      metrics=_common_metrics(walker, extras=("spectral_radius",), walk=True,
+                                              cell_extras=(("torso_target_max", "torso_target", max),)),
+                      schedule=(FIG6_SCHEDULE, HOLD.get(walker.name, LONG_HOLD)), walk_s=WALK_S,
+                      report_columns=(("torso_target_max", "largest torso target (rad)"), _ON_CYCLE))
+
+
+def _roll_model(walker) -> SweepModel:
+    """roll: eq. (4); the table is built in the cell's own process (the sweep's parallelism is over
+    cells, and a Dask worker is a daemon process that may not start a pool of its own)."""
+    from .analysis.compare import HOLD, LONG_HOLD
+    return SweepModel(walker, settings=ROLL_SETTINGS, check=_roll_check, unused=ROLL_UNUSED,
+                      metrics=_common_metrics(walker, extras=("spectral_radius", "roll_spectral_radius"), walk=True,
+                                              cell_extras=(("roll_spectral_radius_max", "roll_spectral_radius",
+                                                            max),)),
+                      schedule=(FIG6_SCHEDULE, HOLD.get(walker.name, LONG_HOLD)), walk_s=WALK_S,
+                      near_walk=True, build=lambda problem: problem.build_table(workers=1),
+                      report_columns=(("roll_spectral_radius_max", "largest roll |eig|"), _ON_CYCLE))
+
 
 #: body (walker_sim model) -> SweepModel factory of a walker on it; the bodies that can be swept
 SWEEP_BODIES = {"planar": partial(SweepModel, settings=PLANAR_SETTINGS, metrics=PLANAR_METRICS,
-                                  check=_planar_check, default_metrics=("equilibria", "settle", "energy", "falls"),
-                                  unused=PLANAR_UNUSED)}
+                                  check=_planar_check, unused=PLANAR_UNUSED),
+                "torso": _torso_model,
+                "roll": _roll_model}
 #: the sweepable walkers, in registry order
 SWEEP_MODELS = {w.name: SWEEP_BODIES[w.body](w) for w in walkers.WALKERS.values() if w.body in SWEEP_BODIES}
 
@@ -410,7 +673,6 @@ def _section(raw: dict, key: str, message: str, allowed=None) -> dict:
 
 def normalise_spec(raw) -> dict:
     """Validate a spec (a dict, e.g. from YAML) and return it with every default filled in."""
-    from .closed_loop import FIG6_HOLD, FIG6_SCHEDULE
     if not isinstance(raw, dict):
         raise SweepError(f"a sweep spec is a mapping with keys {', '.join(SPEC_KEYS)}; got {type(raw).__name__}")
     _check_keys(raw, SPEC_KEYS, "spec")
@@ -423,12 +685,13 @@ def normalise_spec(raw) -> dict:
     vs = sorted(vs)
     sched = _section(raw, "schedule", "schedule must be a mapping with `velocities` (list, m/s) and `hold` (s)",
                      ("velocities", "hold"))
-    sv = _velocities(sched.get("velocities", list(FIG6_SCHEDULE)), "schedule.velocities")
+    default_velocities, default_hold = model.schedule
+    sv = _velocities(sched.get("velocities", list(default_velocities)), "schedule.velocities")
     missing = [v for v in sv if v not in vs]
     if missing:
         raise SweepError(f"schedule velocities {missing} are not among the cell velocities {vs}: the schedule "
                          f"names policies by design v, so add them to `velocities` or change the schedule")
-    hold = sched.get("hold", FIG6_HOLD)
+    hold = sched.get("hold", default_hold)
     if not _is_number(hold) or not 0.5 <= hold <= 60:
         raise SweepError(f"schedule.hold must be a number of seconds in [0.5, 60], got {hold!r}")
     both = "`fixed` maps a setting to one number and `axes` maps a setting to a list of numbers"
@@ -512,8 +775,9 @@ _TABLE_LOCK = threading.Lock()
 def _table(group: tuple):
     """The transition table and cost terms of a (parameters, grid) group, :meth:`SweepModel.group_of`."""
     name, settings = group
-    problem = get_model(name).make(dict(settings))
-    table = problem.build_table()
+    model = get_model(name)
+    problem = model.make(dict(settings))
+    table = model.build_table(problem)
     return table, problem.cost_terms(table)
 
 
@@ -533,11 +797,15 @@ def evaluate_cell(cell: dict) -> dict:
         table, terms = _table(model.group_of(values))
         built = _table.cache_info().misses > misses
     opts = SolverOptions(discount=cell["solver"]["discount"], method=cell["solver"]["method"])
-    policies, fell = {}, {}
-    for v in cell["velocities"]:
-        policies[v], fell[v] = design_policy(problem, table, terms, v, opts)
+    policies, fell = design_policies(problem, table, terms, cell["velocities"], opts,
+                                     equilibria=not model.near_walk)
+    walks = standing_walks(model, policies, problem.params) if model.walk_s > 0 else {}
+    fell = {v: f or (v in walks and walks[v].fell) for v, f in fell.items()}
+    if model.near_walk:
+        near_walk_equilibria(problem, policies, walks)
     ctx = CellContext(cell=cell, params=problem.params, policies=policies, fell_from_standing=fell,
-                      schedule=tuple(cell["schedule"]["velocities"]), hold=cell["schedule"]["hold"])
+                      schedule=tuple(cell["schedule"]["velocities"]), hold=cell["schedule"]["hold"],
+                      problem=problem, walks=walks)
     cell_cols, per_v = {}, {v: {} for v in cell["velocities"]}
     for m in (model.metric(n) for n in cell["metrics"]):
         c, pv = m.fn(ctx)

@@ -14,6 +14,11 @@ Reads ``DIR/results.csv`` and ``DIR/spec.json`` (written by
   at the paper's model parameters (all cells if the paper's are not swept).
 * a markdown summary (``report.md``) saying where the paper's cell sits.
 
+The same report serves every walker: its tables and maps add the walker's own
+cell columns (:attr:`walker_dp_controller.sweep.SweepModel.report_columns`:
+the torso walker's largest torso target, the roll walker's largest roll
+eigenvalue, and the policies that end on a cycle).
+
 A cell is *feasible* when none of its policies falls walking from standing
 and the schedule run does not fall; only feasible cells enter the front.  A
 schedule segment that never settles (within 0.03 rad/s of the equilibrium,
@@ -196,7 +201,7 @@ def fig_maps(spec, cells, path):
     rs = spec["axes"][kr] if kr else [None]
     paper = {c["cell_id"] for c in paper_cells(spec, cells)}
     no_falls = all(c["falls"] == 0 for c in sl)
-    metrics = [m for m in MAP_METRICS if not (no_falls and m[0] == "falls")]
+    metrics = [m for m in MAP_METRICS + _walker_columns(spec) if not (no_falls and m[0] == "falls")]
     nr, nc = len(rs), len(metrics)
     fig, axes = plt.subplots(nr, nc, figsize=(4.3 * nc, 3.6 * nr), layout="constrained", squeeze=False)
     for col, (k, title) in enumerate(metrics):
@@ -282,12 +287,27 @@ def fig_speeds(spec, cells, path):
     return path
 
 
+def _walker_columns(spec) -> tuple:
+    """The walker's own cell columns ((column, header), :attr:`SweepModel.report_columns`) this sweep has."""
+    model = get_model(spec["model"])
+    have = {c for n in spec.get("metrics", model.default_metrics) for c in model.metric(n).cell_columns}
+    return tuple((k, h) for k, h in model.report_columns if k in have)
+
+
+def _table_head(spec) -> list:
+    extra = _walker_columns(spec)
+    return ["| cell | steady speeds (m/s) | speed range (m/s) | settle steps | effort (J/m) | falls |"
+            + "".join(f" {h} |" for _, h in extra),
+            "|---|---:|---:|---:|---:|---:|" + "---:|" * len(extra)]
+
+
 def _cell_row(spec, c, tag=""):
     st = f"{c['settle_steps_penalised']:.0f}"
     if c["unsettled_segments"] > 0:
         st = f">= {st} ({c['unsettled_segments']:.0f} unsettled)"
+    extra = "".join(f" {c[k]:.3g} |" for k, _ in _walker_columns(spec))
     return (f"| {_label(spec, c)}{tag} | {c['speed_min']:.3f} - {c['speed_max']:.3f} | {c['speed_range']:.3f} | "
-            f"{st} | {c['schedule_energy_per_metre']:.3f} | {c['falls']:.0f} |")
+            f"{st} | {c['schedule_energy_per_metre']:.3f} | {c['falls']:.0f} |{extra}")
 
 
 def summary(spec, cells, figures=()) -> str:
@@ -311,8 +331,7 @@ def summary(spec, cells, figures=()) -> str:
               "segments, a segment that never settles within 0.03 rad/s counting as its step count + 1 (fewer is better); effort = ankle work per metre walked over the schedule, "
               "sum |tau * dtheta| / distance with dtheta the stance-leg rotation over each step "
               "(J/m, less is better).", ""]
-    head = ["| cell | steady speeds (m/s) | speed range (m/s) | settle steps | effort (J/m) | falls |",
-            "|---|---:|---:|---:|---:|---:|"]
+    head = _table_head(spec)
     if paper:
         p = paper[0]
         lines += ["## The paper's weights", "", *head, _cell_row(spec, p, " (paper)"), ""]
@@ -349,7 +368,7 @@ def summary(spec, cells, figures=()) -> str:
     if bad:
         lines += [f"## Infeasible cells ({len(bad)})", "", *head, *(_cell_row(spec, c) for c in bad[:20])]
         if len(bad) > 20:
-            lines.append(f"| ... {len(bad) - 20} more | | | | | |")
+            lines.append(f"| ... {len(bad) - 20} more |" + " |" * (len(head[1].split("|")) - 3))
         lines.append("")
     if figures:
         lines += ["## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in figures] + [""]
