@@ -132,3 +132,10 @@ def test_leaving_stand_makes_the_standing_state_the_top(law):
     assert sim.mode == "stand" and sim.at_rest() and not sim.fallen
     sim.release_stand()
     assert sim.last_top_torso == (sim.psi, sim.nu) and abs(sim.last_top_torso[0]) < REST_TOL
+
+
+def test_solve_stand_names_the_walkers_that_stand(capsys):
+    from walker_dp_controller.cli import main
+    with pytest.raises(SystemExit) as e:
+        main(["solve-stand", "--model", "roll", "--out", "unused"])
+    assert e.value.code != 0 and "invalid choice: 'roll'" in capsys.readouterr().err
