@@ -212,6 +212,7 @@ def test_robustness_reports_have_the_terrain_section(torso_pol):
     rep.terrain(res, "Seeded random terrain (1 ms simulator)")
     text = rep.text()
     assert "## Seeded random terrain (1 ms simulator)" in text and "| a = 3 mm | a = 20 mm | walked (mm) |" in text
+    assert "uniform in [-a, a] m; seed 0), for 4 steps" in text
     assert f"| 0.5 | 0.500 | 4 | {res[0].terrain_walk.cell(1)} | 3 |" in text
     # the roll walker's section, from the same scaffold
     law = PolicyLibrary.load(default_policy_dir("roll")).by_v(3.0)

@@ -427,9 +427,10 @@ class Report:
         if not rows:
             return
         t = rows[0].terrain_walk
+        seeds = "seed 0" if t.seeds == 1 else f"seeds 0-{t.seeds - 1}"
         self.section(title, (
             f"Closed loop on the 1 ms simulator from x*, on `Terrain.random(a, seed)` (each step's foothold "
-            f"height change uniform in [-a, a] m; seeds 0-{t.seeds - 1}), for {t.n_steps} steps. A cell: the "
+            f"height change uniform in [-a, a] m; {seeds}), for {t.n_steps} steps. A cell: the "
             f"fewest steps walked over the seeds, `{t.n_steps}` = every seed walked them, else with the fall "
             "reason of the seed that walked them; `-` = not run (a smaller amplitude already fell). *Walked*: the largest "
             f"amplitude walked {t.n_steps} steps on every seed, with every smaller one (`>=`: the largest "
