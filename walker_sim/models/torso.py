@@ -596,28 +596,53 @@ def _step_flat(w0, psi0, nu0, tau, psid, gstart, gend, targets, p, dtype,
 
 def stopping_landings(pitch_rate, torso_angle, torso_rate, ankle_torques, torso_targets, step_angles,
                       p: TorsoParams = TorsoParams()):
-    """Post-impact states of every last step from one TOP (the stopping step of standing).
+    """Post-impact states of every last step from TOP states (the stopping step of standing).
 
-    Phase 1 of the step map from the TOP state ``(pitch_rate, torso_angle,
-    torso_rate)`` for every (ankle torque, torso target) pair of the 1-D
-    arrays, each read off at every step angle (ascending), then the impact.
-    Returns ``(ok, theta+, omega+, psi+, nu+)``, each shaped (torques,
-    targets, step angles); ``ok`` is False where phase 1 fell back or the
-    torso fell before touchdown.
+    Phase 1 of the step map from each TOP state ``(pitch_rate, torso_angle,
+    torso_rate)`` (scalars, or 1-D arrays of N states, integrated together)
+    for every (ankle torque, torso target) pair of the 1-D arrays, each read
+    off at every step angle (ascending), then the impact.  Returns ``(ok,
+    theta+, omega+, psi+, nu+)``, each shaped (torques, targets, step angles),
+    with a leading N axis for array TOP states; ``ok`` is False where phase 1
+    fell back or the torso fell before touchdown.
     """
+    batch = np.ndim(pitch_rate) > 0
+    w, ps0, nu0 = (np.atleast_1d(np.asarray(a, float)) for a in np.broadcast_arrays(
+        pitch_rate, torso_angle, torso_rate))
     taus, psids = np.meshgrid(np.asarray(ankle_torques, float), np.asarray(torso_targets, float), indexing="ij")
     phis = np.sort(np.asarray(step_angles, float).ravel())
-    G, F = taus.size, phis.size
-    w0 = np.full(G, float(pitch_rate))
+    N, K, F = w.size, taus.size, phis.size
+    G = N * K
     gstart = np.arange(G) * F
-    reason, _t, om_m, ps_m, nu_m = _phase1(w0, np.full(G, float(torso_angle)), np.full(G, float(torso_rate)),
-                                          taus.ravel(), psids.ravel(), gstart, gstart + F,
-                                          np.tile(0.5 * phis, G), p, np.float64)
+    reason, _t, om_m, ps_m, nu_m = _phase1(np.repeat(w, K), np.repeat(ps0, K), np.repeat(nu0, K),
+                                          np.tile(taus.ravel(), N), np.tile(psids.ravel(), N),
+                                          gstart, gstart + F, np.tile(0.5 * phis, G), p, np.float64)
     ok = reason == OK
     phi = np.tile(phis, G)
     th_p, om_p, ps_p, nu_p = impact(0.5 * phi, np.where(ok, om_m, 0.0), np.where(ok, ps_m, 0.0),
                                     np.where(ok, nu_m, 0.0), phi, p)
-    shape = taus.shape + (F,)
+    shape = ((N,) if batch else ()) + taus.shape + (F,)
+    return tuple(np.asarray(a).reshape(shape) for a in (ok, th_p, om_p, ps_p, nu_p))
+
+
+def stopping_landing(pitch_rate, torso_angle, torso_rate, ankle_torque, torso_target, step_angle,
+                     p: TorsoParams = TorsoParams()):
+    """Post-impact state of one given last step from each TOP state (elementwise, arrays broadcast).
+
+    The same phase 1 and impact as :func:`stopping_landings`, one step per
+    input instead of every combination.  Returns ``(ok, theta+, omega+, psi+,
+    nu+)`` shaped like the broadcast inputs.
+    """
+    args = np.broadcast_arrays(*(np.asarray(a, float) for a in (pitch_rate, torso_angle, torso_rate,
+                                                                ankle_torque, torso_target, step_angle)))
+    shape = args[0].shape
+    w, ps0, nu0, tau, psid, phi = (a.ravel() for a in args)
+    G = w.size
+    gstart = np.arange(G)
+    reason, _t, om_m, ps_m, nu_m = _phase1(w, ps0, nu0, tau, psid, gstart, gstart + 1, 0.5 * phi, p, np.float64)
+    ok = reason == OK
+    th_p, om_p, ps_p, nu_p = impact(0.5 * phi, np.where(ok, om_m, 0.0), np.where(ok, ps_m, 0.0),
+                                    np.where(ok, nu_m, 0.0), phi, p)
     return tuple(np.asarray(a).reshape(shape) for a in (ok, th_p, om_p, ps_p, nu_p))
 
 
