@@ -186,11 +186,18 @@ def controller_proc(env, tmp_path, *params, ns=None, log="walker_dp_controller.l
 
 def switch_top(w: Walker, policy, after: int, state=lambda top: (joint(top, "stance_pitch", "velocity"),)):
     """Index of the first TOP (from ``after``) answered with ``policy``'s step angle and torque at
-    that TOP's ``state(top)`` (default: the planar walker's pitch rate)."""
+    that TOP's ``state(top)`` (default: the planar walker's pitch rate).
+
+    A TOP whose command has not reached the probe yet ends the search (None: not known yet), unless
+    a later TOP's command has arrived: step_command is one ordered stream, so that one never will
+    (a controller that was down)."""
     by_stamp = {stamp_ns(c): c for c in w.cmds}
+    newest = max(by_stamp, default=-1)
     for i in range(after, len(w.tops)):
         c = by_stamp.get(stamp_ns(w.tops[i]))
         if c is None:
+            if stamp_ns(w.tops[i]) > newest:
+                return None
             continue
         phi, tau = policy.action(*state(w.tops[i]))[:2]
         if math.isclose(joint(c, "hip_pitch"), phi, abs_tol=1e-12) and \

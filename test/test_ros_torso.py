@@ -16,7 +16,7 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from ros_procs import deserialize_all, raw_stamp_ns, Proc, exe, joint, ros_env, stamp_ns
-from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_proc  # noqa: F401
+from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_proc, switch_top  # noqa: F401
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 from walker_sim import walkers
@@ -27,18 +27,8 @@ VERTICAL = PolicyLibrary.load(default_policy_dir("torso-vertical"))
 
 
 def torso_switch_top(w: Walker, policy, after: int) -> int | None:
-    """Index of the first TOP (from ``after``) answered with ``policy``'s three actions."""
-    by_stamp = {stamp_ns(c): c for c in w.cmds}
-    for i in range(after, len(w.tops)):
-        c = by_stamp.get(stamp_ns(w.tops[i]))
-        if c is None:
-            continue
-        top = w.tops[i]
-        want = policy.action(joint(top, "stance_pitch", "velocity"), joint(top, "torso_pitch"))
-        got = (joint(c, "hip_pitch"), joint(c, "stance_pitch", "effort"), joint(c, "torso_pitch"))
-        if all(math.isclose(a, b, abs_tol=1e-12) for a, b in zip(want, got)):
-            return i
-    return None
+    """Index of the first TOP (from ``after``) answered with ``policy``'s actions at (pitch rate, torso angle)."""
+    return switch_top(w, policy, after, lambda top: (joint(top, "stance_pitch", "velocity"), joint(top, "torso_pitch")))
 
 
 def test_torso_walker_reaches_commanded_speeds_across_processes(ros, tmp_path):
