@@ -126,17 +126,6 @@ def test_terrain_noise_and_mismatch_are_seeded_and_reproducible(ros, tmp_path):
     assert all(math.isfinite(r) for r in rates1)
 
 
-def test_terrain_is_planar_only(tmp_path):
-    """terrain_amplitude with model:=torso or roll: the sim refuses to start and says why."""
-    from ros_procs import ros_env
-    for model in ("torso", "roll"):
-        with Proc([exe("walker_sim"), "--ros-args", "-p", f"model:={model}", "-p",
-                   "terrain_amplitude:=0.01"], ros_env(83, tmp_path), tmp_path / f"{model}.log") as sim:
-            assert sim.wait_exit(30) == 2
-        assert "cannot start" in sim.output() and "planar walker only" in sim.output()
-        assert "flat ground" in sim.output()
-
-
 def test_torso_walker_push_noise_and_mismatch(ros, tmp_path):
     """model:=torso, 15 % heavier, TOP noise, pushes at mid-stance: a forward push speeds the walker
     up by the mass matrix's share, the torso policy brings it back, and nothing falls."""

@@ -53,7 +53,7 @@ def test_extra_state_by_position_or_initial_keyword():
     with pytest.raises(TypeError):
         TorsoSimulator(torso_angle=0.1)             # constructor names start with initial_
     with pytest.raises(TypeError):
-        TorsoSimulator(terrain=object())            # terrain is the planar walker's
+        TorsoSimulator(terrain=object())            # a terrain must be a Terrain
     with pytest.raises(TypeError):
         Simulator().set_action(0.4, 0.0, 0.1)       # the planar walker has no third action
     with pytest.raises(ValueError, match="the walker with roll"):
