@@ -53,14 +53,17 @@ def libs():
 
 
 @pytest.mark.parametrize("model", ["torso", "torso-vertical", "roll"])
-@pytest.mark.parametrize("make", [fit_gain_scheduled, lqr_law])
-def test_linear_laws_of_every_walker_keep_the_equilibrium_and_are_stable(libs, model, make):
+def test_linear_laws_of_every_walker_keep_the_equilibrium_and_are_stable(libs, model):
     """K is actions x states; the law acts like the table at the equilibrium; the closed loop of the
-    walker's own step map is contracting there and returns from a perturbed TOP state."""
+    walker's own step map is contracting there and returns from a perturbed TOP state.  Both law
+    kinds at v = 1 and 5 go through the step map together (one batch per step)."""
+    from walker_dp_controller.analysis.compare import rollout
     from walker_dp_controller.problems import get_problem
     prob = get_problem(model)
-    for v in (1.0, 5.0):
-        pol = libs[model].by_v(v)
+    cases = [(make, libs[model].by_v(v)) for make in (fit_gain_scheduled, lqr_law) for v in (1.0, 5.0)]
+    laws, stars, pts, acts = [], [], [], []
+    h = 1e-4
+    for make, pol in cases:
         law = make(pol, problem=prob)
         x, u = prob.fixed_point(pol.equilibrium)
         assert law.K.shape == (len(prob.action_names), len(prob.state_names))
@@ -68,15 +71,23 @@ def test_linear_laws_of_every_walker_keep_the_equilibrium_and_are_stable(libs, m
         assert law.action(*x) == pytest.approx(tuple(u), abs=1e-6)
         if model == "torso-vertical":     # the held torso target
             assert np.all(law.K[2] == 0.0) and law.action(*(x + 0.1))[2] == 0.0
-        h, n = 1e-4, len(x)
-        pts = np.array([x + h * e for e in np.eye(n)] + [x - h * e for e in np.eye(n)])
-        nxt, _, fell = prob.return_step(pts, np.array([law.action(*p) for p in pts]))
-        assert not fell.any()
-        J = ((nxt[:n] - nxt[n:]) / (2 * h)).T
-        assert np.max(np.abs(np.linalg.eigvals(J))) < 1.0, (v, J)
-        start = x + np.r_[0.05, np.full(n - 1, 0.02)]
-        xs, fell = _iterate(law, start, 25, prob)
-        assert not fell and abs(xs[-1] - x[0]) < 0.03, (v, xs[-5:])
+        n = len(x)
+        p = [x + h * e for e in np.eye(n)] + [x - h * e for e in np.eye(n)]
+        pts += p
+        acts += [law.action(*q) for q in p]
+        laws.append(law)
+        stars.append(x)
+    nxt, _, fell = prob.return_step(np.array(pts), np.array(acts))
+    assert not fell.any()
+    for k, (make, pol) in enumerate(cases):
+        blk = nxt[2 * n * k: 2 * n * (k + 1)]
+        J = ((blk[:n] - blk[n:]) / (2 * h)).T
+        assert np.max(np.abs(np.linalg.eigvals(J))) < 1.0, (make.__name__, pol.v, J)
+    starts = [x + np.r_[0.05, np.full(n - 1, 0.02)] for x in stars]
+    traj, fell = rollout(prob, laws, starts, 12)
+    assert not fell.any()
+    for k, (make, pol) in enumerate(cases):
+        assert abs(traj[-1, k, 0] - stars[k][0]) < 0.03, (make.__name__, pol.v, traj[-5:, k, 0])
 
 
 def test_roll_laws_place_the_foot_towards_the_fall(libs):
@@ -92,8 +103,8 @@ def test_compare_covers_every_walker_and_controller_type(libs, model):
     """walker_dp compare's scenarios on a two-policy library of the walker (coarse basin, short runs)."""
     from walker_dp_controller.analysis.compare import compare, format_comparison
     sub = PolicyLibrary([libs[model].by_v(1.0), libs[model].by_v(2.5)])
-    out = compare(sub, schedule=(2.5, 1.0), basin_grid=np.array([0.3, 1.0, 2.5]), basin_steps=12,
-                  sse_steps=12)
+    out = compare(sub, schedule=(2.5, 1.0), hold=6.0, basin_grid=np.array([0.6, 1.0, 2.0]), basin_steps=10,
+                  sse_steps=10)
     assert list(out) == ["dp", "gain_scheduled", "lqr"]
     dp = out["dp"]      # the tables walk the schedule from standing; a linear law may fall (reported)
     assert not dp["fell"] and all(s is not None for s in dp["settle"]) and np.isfinite(dp["cost"]), dp

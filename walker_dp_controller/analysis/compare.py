@@ -123,25 +123,29 @@ def compare(library, kinds=CONTROLLER_TYPES, schedule=FIG6_SCHEDULE, hold=None, 
     hold = hold or HOLD.get(library.model, LONG_HOLD)
     pols = library.policies
     stars = [problem.fixed_point(p.equilibrium)[0] for p in pols]
+    x_star = np.array([x[0] for x in stars])
+    laws = {kind: laws_for(library, kind, problem) for kind in kinds}
+    by_v = [laws[kind].by_v(p.v) for kind in kinds for p in pols]     # kind-major
+    # the step-map scenarios of every kind in one batch per step (a step map call costs about the
+    # same for one state as for hundreds)
+    traj, fell = rollout(problem, by_v, stars * len(kinds), sse_steps)
+    sse = np.where(fell, np.inf, np.abs(np.mean(traj[-10:, :, 0], axis=0) - np.tile(x_star, len(kinds))))
+    starts = [np.concatenate([[g], x[1:]]) for x in stars for g in basin_grid] * len(kinds)
+    traj, fell = rollout(problem, [law for law in by_v for _ in basin_grid], starts, basin_steps)
+    ok = ~fell & (np.abs(traj[-1, :, 0] - np.tile(np.repeat(x_star, len(basin_grid)), len(kinds))) <= 0.03)
+    ok = ok.reshape(len(kinds), len(pols), len(basin_grid))
+    sse = sse.reshape(len(kinds), len(pols))
     out = {}
-    for kind in kinds:
-        laws = laws_for(library, kind, problem)
-        run = run_schedule(laws, schedule, hold, loop=loop)
+    for k, kind in enumerate(kinds):
+        run = run_schedule(laws[kind], schedule, hold, loop=loop)
         rows = settle_table(run)
-        by_v = [laws.by_v(p.v) for p in pols]
-        traj, fell = rollout(problem, by_v, stars, sse_steps)
-        sse = np.where(fell, np.inf, np.abs(np.mean(traj[-10:, :, 0], axis=0) - [x[0] for x in stars]))
-        starts = [np.concatenate([[g], x[1:]]) for x in stars for g in basin_grid]
-        traj, fell = rollout(problem, [law for law in by_v for _ in basin_grid], starts, basin_steps)
-        ok = (~fell & (np.abs(traj[-1, :, 0] - np.repeat([x[0] for x in stars], len(basin_grid))) <= 0.03))
-        ok = ok.reshape(len(pols), len(basin_grid))
-        basins = [(float(basin_grid[o].min()), float(basin_grid[o].max())) if o.any() else None for o in ok]
+        basins = [(float(basin_grid[o].min()), float(basin_grid[o].max())) if o.any() else None for o in ok[k]]
         out[kind] = {"fell": run.fell, "fall_reason": run.fall_reason,
                      "settle": [r["steps_to_settle"] for r in rows],
                      "cost": run_cost(run, problem) if not run.fell else float("nan"),
-                     "steady_state_error_max": float(np.max(sse)),
-                     "basin_fraction_mean": float(np.mean(ok)),
-                     "basin_fraction_min": float(np.min(ok.mean(axis=1))),
+                     "steady_state_error_max": float(np.max(sse[k])),
+                     "basin_fraction_mean": float(np.mean(ok[k])),
+                     "basin_fraction_min": float(np.min(ok[k].mean(axis=1))),
                      "basins": dict(zip([p.v for p in pols], basins))}
     return out
 
