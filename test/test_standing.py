@@ -1,11 +1,14 @@
 """Stopping and standing on the time-resolved state (beyond the paper, its Section VI gap)."""
+import shutil
+
 import numpy as np
 import pytest
 
 from walker_dp_controller.paths import default_policy_dir
-from walker_dp_controller.policy import PolicyLibrary
-from walker_dp_controller.standing import (REST_TOL, StandingSpec, design_standing_law, load_standing_law,
-                                           run_walk_stop_stand, stopping_step)
+from walker_dp_controller.policy import PolicyFileError, PolicyLibrary
+from walker_dp_controller.standing import (REST_TOL, STOP_DIR, StandingSpec, design_standing_law,
+                                           design_stopping_table, load_standing_law, run_walk_stop_stand,
+                                           stopping_search, stopping_step, stopping_value)
 from walker_sim.simulator import Simulator
 
 
@@ -40,7 +43,40 @@ def test_capture_band_matches_the_linear_pendulum_bound(law):
 
 @pytest.mark.parametrize("v", [0.5, 1.0, 2.5, 5.0, 10.0])
 def test_a_stopping_step_exists_from_each_equilibrium(lib, law, v):
-    assert stopping_step(lib.by_v(v).equilibrium["top_pitch_rate"], law) is not None
+    top = lib.by_v(v).equilibrium["top_pitch_rate"]
+    st = stopping_step(top, law)
+    assert st is not None and np.isfinite(stopping_value([top], [st[:-1]], law)[0])
+
+
+def test_shipped_stopping_table_is_what_the_design_gives(law):
+    shipped = law.stopping
+    assert shipped is not None and shipped.state_names == ("pitch_rate",)
+    fresh = design_stopping_table(law)
+    for name in shipped.action_names:
+        np.testing.assert_array_equal(fresh.actions[name], shipped.actions[name])
+    np.testing.assert_allclose(fresh.value, shipped.value, rtol=1e-12)
+
+
+def test_the_stopping_tables_steps_land_as_well_as_the_search(law):
+    rates = np.random.default_rng(3).uniform(0.05, 2.0, 100)
+    steps = [stopping_step(x, law) for x in rates]
+    assert all(st is not None for st in steps)
+    _, best = stopping_search(rates[:, None], law)
+    value = stopping_value(rates[:, None], [st[:-1] for st in steps], law)
+    assert np.all(np.isfinite(value)) and np.all(value <= best + 0.05)
+    assert np.allclose([st[-1] for st in steps], value, atol=0.1)      # the table's value is the landing's
+
+
+def test_without_a_stopping_table_the_step_is_searched(tmp_path, law):
+    for name in ("index.json", "v00.00.npz"):
+        shutil.copy(default_policy_dir("planar_stand") / name, tmp_path / name)
+    bare = load_standing_law(tmp_path)
+    assert bare.stopping is None
+    actions, value = stopping_search([[1.0]], law)
+    assert stopping_step(1.0, bare) == pytest.approx(tuple(actions[0]) + (value[0],))
+    shutil.copytree(default_policy_dir("torso_stand") / STOP_DIR, tmp_path / STOP_DIR)
+    with pytest.raises(PolicyFileError, match="not a stopping table of model 'planar'"):
+        load_standing_law(tmp_path)
 
 
 def test_from_every_library_speed_the_walker_comes_to_rest_within_5_s(lib, law):

@@ -5,7 +5,8 @@ import pytest
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 from walker_dp_controller.problems.torso import TorsoStandingSpec, standing_modes
-from walker_dp_controller.standing import REST_TOL, load_standing_law, run_walk_stop_stand, stopping_step
+from walker_dp_controller.standing import (REST_TOL, load_standing_law, run_walk_stop_stand, stopping_search,
+                                           stopping_step, stopping_value)
 from walker_sim import ros_msgs
 from walker_sim.models.torso import TorsoParams
 from walker_sim.simulator import TorsoSimulator
@@ -62,6 +63,37 @@ def test_a_stopping_step_lands_in_the_basin_from_each_speed(lib, law, v):
     assert st is not None
     phi, tau, psid, value = st
     assert 0.0 < phi < 1.0 and abs(tau) <= 1.0 and abs(psid) <= 1.0 and value < 0.1 * law.fail_cost
+    assert stopping_value([_top(lib.by_v(v))], [st[:-1]], law)[0] < 0.1 * law.fail_cost   # it lands there
+
+
+def test_shipped_stopping_table_is_the_search_at_its_nodes(law):
+    table = law.stopping
+    assert table is not None and table.state_names == ("pitch_rate", "torso_angle", "torso_rate")
+    for a, b in zip(table.state_axes, TorsoStandingSpec().stopping_axes(TorsoParams())):
+        np.testing.assert_allclose(a, b)
+    assert table.metadata["standing_law_sha256"] == law.table.metadata["content_sha256"]
+    points = table.grid.points()
+    value = table.value.reshape(-1)
+    rng = np.random.default_rng(4)
+    nodes = np.concatenate([rng.choice(np.nonzero(value < 100)[0], 3, replace=False),
+                            rng.choice(np.nonzero(value >= 100)[0], 1)])
+    actions, best = stopping_search(points[nodes], law)
+    for k, (i, a, v) in enumerate(zip(nodes, actions, best)):
+        if k < 3:
+            assert v == pytest.approx(value[i], rel=1e-12)
+            assert tuple(a) == tuple(table.actions[n].reshape(-1)[i] for n in table.action_names)
+        else:
+            assert not np.isfinite(v) and value[i] == law.fail_cost
+
+
+def test_the_stopping_tables_steps_land_in_the_basin_near_the_search(law):
+    """Between the nodes: a seeded sample of walking TOP states, the table's step against the search's."""
+    tops = np.random.default_rng(5).uniform([0.3, -0.1, -0.05], [2.1, 0.4, 0.0], (10, 3))
+    steps = [stopping_step(x, law) for x in tops]
+    assert all(st is not None for st in steps)
+    _, best = stopping_search(tops, law)
+    value = stopping_value(tops, [st[:-1] for st in steps], law)
+    assert np.all(value < 0.1 * law.fail_cost) and np.all(value <= best + 1.0)
 
 
 def test_stands_5_s_after_the_stopping_step_then_walks_again(lib, law):

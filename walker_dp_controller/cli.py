@@ -106,7 +106,8 @@ def cmd_solve(args):
 
 
 def cmd_solve_stand(args):
-    from .standing import design_standing_law, save_standing_law, spec_class
+    from .standing import (STOP_DIR, StandingLaw, design_standing_law, design_stopping_table, save_standing_law,
+                           save_stopping_table, spec_class)
     import time
     body = walkers.body_of(args.model)
     try:
@@ -119,6 +120,12 @@ def cmd_solve_stand(args):
     shape = " x ".join(str(a.size) for a in table.state_axes)
     print(f"standing law ({spec.model}, {shape} grid): {time.perf_counter() - t0:.2f} s "
           f"({table.metadata['solver']['iterations']} policy iterations); wrote {args.out}")
+    t0 = time.perf_counter()
+    stop = design_stopping_table(StandingLaw(table))
+    save_stopping_table(stop, Path(args.out))
+    print(f"stopping table ({' x '.join(str(a.size) for a in stop.state_axes)} TOP states, "
+          f"{stop.metadata['stopping']['reachable_nodes']} reach the basin): {time.perf_counter() - t0:.2f} s; "
+          f"wrote {Path(args.out) / STOP_DIR}")
     return 0
 
 
@@ -291,7 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
 
     ss = command("solve-stand", cmd_solve_stand, "solve the 1 ms standing law (planar or torso walker) "
-                 "and write it")
+                 "and its stopping table, and write them")
     ss.add_argument("--model", choices=("planar", "torso"), default="planar",
                     help="the walker that stands (default planar; torso: the 4-D law with the torso servo)")
     ss.add_argument("--out", required=True, help="output directory (shipped: policies/planar_stand, "

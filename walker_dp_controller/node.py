@@ -100,6 +100,13 @@ class DpControllerNode(Node):
         if simulator_class(body).hooks_class.can_stand:
             from .standing import load_standing_law
             self._stand = load_standing_law(stand_dir or None, body=body)   # PolicyFileError: refused at start
+            if self._stand.stopping is None:
+                self.get_logger().warning("no stopping table beside the standing law: each stopping step is "
+                                          "searched at its TOP (0.4 to 3 s for the torso walker, too slow for "
+                                          "real time); `walker_dp solve-stand` writes the table")
+            else:
+                shape = " x ".join(str(a.size) for a in self._stand.stopping.state_axes)
+                self.get_logger().info(f"stopping steps from a table of {shape} TOP states")
         self.modes = ModeMachine(can_stand=self._stand is not None)
         if self._stand is None:
             self.get_logger().info(f"model {self.model}: {ModeMachine.CANNOT_STAND}")
@@ -173,7 +180,9 @@ class DpControllerNode(Node):
             from .standing import stopping_step
             start = (top.pitch_rate,) + ((top.torso_angle, top.torso_rate or 0.0)
                                          if top.torso_angle is not None else ())
+            t0 = time.perf_counter()
             stand = stopping_step(start, self._stand)
+            chose_ms = (time.perf_counter() - t0) * 1e3
         answer = self.modes.on_top(stand is not None)
         if answer == "stand":
             target = stand[2] if len(stand) > 3 else 0.0
@@ -182,7 +191,7 @@ class DpControllerNode(Node):
             self.get_logger().info(f"stopping step at TOP {top.step} ({top.pitch_rate:.3f} rad/s): "
                                    f"step angle {stand[0]:.2f} rad, torque {stand[1]:+.2f} N m"
                                    + (f", torso target {target:+.2f} rad" if len(stand) > 3 else "")
-                                   + "; then standing")
+                                   + f" (chosen in {chose_ms:.2f} ms); then standing")
         else:
             # walking, or stopping but no single step reaches the standing basin: walk slowest
             law = self._laws.law_for(0, self.library.speed_range[0]) if answer == "slowest" \

@@ -114,6 +114,9 @@ class StandingSpec:
     grid_names = state_names           # the grid is on the state itself
     action_names = ("ankle_torque",)
     evaluation = "direct"              # policy evaluation by a sparse LU (40 401 states)
+    top_names = ("pitch_rate",)        # what the stopping step starts from
+    stop_action_names = ("step_angle", "ankle_torque")
+    stop_table_rate_step = 0.01        # rad/s, the stopping table's TOP grid
 
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
@@ -147,21 +150,40 @@ class StandingSpec:
         return (sim.last_top_rate,)
 
     def landings(self, top, p, step_angles=np.arange(0.02, 0.99, 0.01), torques=np.linspace(-1, 1, 41)):
-        """Candidate stopping steps from TOP state ``top`` = (pitch_rate,).
+        """Candidate stopping steps from TOP state ``top`` = (pitch_rate,), or N of them, shape (N, 1).
 
-        Returns (actions (N, 2): step angle, torque; post-impact states (N, 2); ok (N,)).
+        Returns (actions (M, 2): step angle, torque; post-impact states (M, 2),
+        (N, M, 2) for N TOP states; ok (M,) or (N, M)).
         Phase 1 of the Poincare model with the held torque must not stall;
         phase 2 may stall or overshoot: the standing law takes over at touchdown.
         """
-        pitch_rate = float(np.ravel(top)[0])
+        top = np.asarray(top, float)
+        pitch_rate = np.atleast_2d(top)[:, :1, None]          # (N, 1, 1)
         phi, tau = np.meshgrid(step_angles, torques, indexing="ij")
         a = 0.5 * phi
         e1 = planar.speed_squared(pitch_rate, tau, a, p)
         r = planar.step_map(pitch_rate, phi, tau, p, with_time=False)
         ok = (r.reason != planar.FELL_BACK) & (r.reason != planar.INVALID)
         th_p, om_p = planar.impact(a, np.sqrt(np.maximum(e1, 0.0)), phi)
-        return (np.stack([phi.ravel(), tau.ravel()], axis=1),
-                np.stack([np.broadcast_to(th_p, phi.shape).ravel(), om_p.ravel()], axis=1), ok.ravel())
+        n = pitch_rate.shape[0]
+        states = np.stack([np.broadcast_to(th_p, e1.shape).reshape(n, -1), om_p.reshape(n, -1)], axis=-1)
+        ok = np.broadcast_to(ok, e1.shape).reshape(n, -1)
+        if top.ndim < 2:
+            states, ok = states[0], ok[0]
+        return np.stack([phi.ravel(), tau.ravel()], axis=1), states, ok
+
+    def land(self, tops, actions, p):
+        """Post-impact states (N, 2) and ok (N,) of the given stopping steps (N, 2) from TOP states (N, 1)."""
+        w, phi, tau = np.atleast_2d(tops)[:, 0], np.atleast_2d(actions)[:, 0], np.atleast_2d(actions)[:, 1]
+        e1 = planar.speed_squared(w, tau, 0.5 * phi, p)
+        r = planar.step_map(w, phi, tau, p, with_time=False)
+        ok = (r.reason != planar.FELL_BACK) & (r.reason != planar.INVALID)
+        th_p, om_p = planar.impact(0.5 * phi, np.sqrt(np.maximum(e1, 0.0)), phi)
+        return np.stack(np.broadcast_arrays(th_p, om_p), axis=-1), ok
+
+    def stopping_axes(self, p) -> list:
+        """The TOP-state grid of the stopping table: the pitch rate over [0, 3] rad/s."""
+        return [np.round(np.arange(0.0, p.max_pitch_rate + 1e-9, self.stop_table_rate_step), 10)]
 
 
 def stance_tick(theta, omega, tau, p: planar.PlanarParams = planar.PlanarParams()):
@@ -275,7 +297,9 @@ def load_standing_law(directory=None, p=None, body: str = "planar") -> "Standing
     if table.model != cls.model or table.action_names != cls.action_names:
         raise PolicyFileError(where, f"not a standing law of model {body!r} (model {table.model!r}, "
                                      f"actions {list(table.action_names)})")
-    return StandingLaw(table, p)
+    law = StandingLaw(table, p)
+    law.stopping = load_stopping_table(law, where)
+    return law
 
 
 class StandingLaw(StandTable):
@@ -298,6 +322,7 @@ class StandingLaw(StandTable):
         self._grid = table.grid
         self._value = table.value.reshape(-1)
         self.fail_cost = float(table.metadata.get("standing", {}).get("fail_cost", 1e3))
+        self.stopping = None         # the stopping table (load_stopping_table); None: the search
 
     def __call__(self, *x):
         out = super().__call__(*x)
@@ -311,6 +336,17 @@ class StandingLaw(StandTable):
         """Cost-to-go at the time-resolved state(s) ``x`` (arrays broadcast)."""
         return self._grid.interpolate(self._value, self._z(x))
 
+    def score(self, states, basin: bool = True) -> np.ndarray:
+        """Cost-to-go of time-resolved states (shape (..., d), in ``state_names`` order); inf outside
+        the basin (outside the grid or within a tenth of a fall; ``basin=False``: outside the grid only)."""
+        z = np.asarray(states, float)
+        z = z if self.transform is None else z @ self.transform.T
+        inside = np.ones(z.shape[:-1], dtype=bool)
+        for i, a in enumerate(self.table.state_axes):
+            inside &= (z[..., i] >= a[0]) & (z[..., i] <= a[-1])
+        v = self._grid.interpolate(self._value, z)
+        return np.where(inside & ((v < 0.1 * self.fail_cost) | (not basin)), v, np.inf)
+
     def contains(self, *x) -> np.ndarray:
         """True where the state is inside the grid and its cost-to-go is well below a fall."""
         z = self._z(x)
@@ -320,23 +356,146 @@ class StandingLaw(StandTable):
         return inside & (self._grid.interpolate(self._value, z) < 0.1 * self.fail_cost)
 
 
+def stopping_search(tops, law: StandingLaw, p=None, nodes: int = 200, points: int = 400_000, basin: bool = True,
+                    **candidates):
+    """The best stopping step from each TOP state by trying every candidate (the exhaustive search).
+
+    ``tops``: one TOP state (the spec's ``top_names``) or N of them, shape (N, d).
+    One step of the Poincare model per candidate action (the spec's
+    ``landings``, ``nodes`` TOP states integrated together), its post-impact
+    state scored by the standing law's cost-to-go.  Returns (actions (N, k)
+    in the spec's ``stop_action_names`` order, post-impact value (N,)); the
+    value is inf where no candidate lands in the standing basin (with
+    ``basin=False``: the best landing on the law's grid, in the basin or not;
+    inf where none lands on the grid).
+    """
+    p = law.params if p is None else p
+    tops = np.atleast_2d(np.asarray(tops, float))
+    if tops.ndim != 2 or tops.shape[1] > len(law.spec.top_names):
+        raise ValueError(f"a stopping step starts from TOP states {law.spec.top_names}, got shape {tops.shape}")
+    n = tops.shape[0]
+    best_a = np.full((n, len(law.spec.stop_action_names)), np.nan)
+    best_v = np.full(n, np.inf)
+    for lo in range(0, n, nodes):
+        actions, states, ok = law.spec.landings(tops[lo:lo + nodes], p, **candidates)
+        m = states.shape[1]
+        for a in range(0, ok.shape[0], max(1, points // m)):
+            b = min(ok.shape[0], a + max(1, points // m))
+            v = np.where(ok[a:b], law.score(states[a:b], basin), np.inf)
+            k = np.argmin(v, axis=1)
+            best_a[lo + a:lo + b] = actions[k]
+            best_v[lo + a:lo + b] = v[np.arange(b - a), k]
+    best_a[~np.isfinite(best_v)] = np.nan
+    return best_a, best_v
+
+
+def stopping_value(tops, actions, law: StandingLaw, p=None) -> np.ndarray:
+    """The post-impact cost-to-go of given stopping steps (N, k) from TOP states (N, d), by the
+    one-step model (the spec's ``land``); inf where the step does not land in the basin."""
+    p = law.params if p is None else p
+    states, ok = law.spec.land(np.atleast_2d(np.asarray(tops, float)), np.atleast_2d(np.asarray(actions, float)), p)
+    return np.where(ok, law.score(states), np.inf)
+
+
+STOP_DIR = "stopping"       # the stopping table's directory inside the standing law's
+
+
+def design_stopping_table(law: StandingLaw, p=None) -> PolicyTable:
+    """The stopping table of ``law``: the searched stopping step at every node of the spec's TOP grid.
+
+    A PolicyTable over the TOP state (``stopping_axes``) with the step's
+    actions and its post-impact cost-to-go as the value.  Where no step lands
+    in the basin, the node keeps the best landing on the law's grid and its
+    cost-to-go (at or above a tenth of a fall: the cost-to-go is continuous,
+    so interpolating it places the basin's edge between the nodes), capped at
+    the fail cost; where none lands on the grid, the fail cost and the
+    nearest such node's step.  :func:`stopping_step` interpolates it
+    multilinearly.
+    """
+    from scipy.ndimage import distance_transform_edt
+    p = law.params if p is None else p
+    spec = law.spec
+    axes = spec.stopping_axes(p)
+    grid = Grid(axes)
+    actions, value = stopping_search(grid.points(), law, p, basin=False)
+    value = np.minimum(value, law.fail_cost)
+    if not np.any(value < 0.1 * law.fail_cost):
+        raise ValueError("no stopping step from any TOP of the stopping grid lands in the standing basin")
+    landed = np.isfinite(actions[:, 0]).reshape(grid.shape)
+    near = distance_transform_edt(~landed, return_distances=False, return_indices=True)
+    flat = np.ravel_multi_index(tuple(near), grid.shape).reshape(-1)
+    reach = value < 0.1 * law.fail_cost
+    meta = {"params": p.to_dict(), "standing": spec.to_dict(),
+            "standing_law_sha256": law.table.metadata.get("content_sha256", ""),
+            "stopping": {"reachable_nodes": int(reach.sum()), "nodes": int(grid.size),
+                         "fail_cost": law.fail_cost},
+            "equilibrium": {"forward_speed": 0.0, "top_pitch_rate": 0.0}}
+    return PolicyTable(spec.model.removesuffix("_stand") + "_stop", 0.0, spec.top_names, axes,
+                       spec.stop_action_names,
+                       {name: actions[flat, i] for i, name in enumerate(spec.stop_action_names)},
+                       value, metadata=meta)
+
+
+def save_stopping_table(table: PolicyTable, directory) -> None:
+    """Write the stopping table beside its standing law (``directory/stopping``, the policy file format)."""
+    from pathlib import Path
+    from .design import save_library
+    save_library([table], Path(directory) / STOP_DIR)
+
+
+def load_stopping_table(law: StandingLaw, directory) -> PolicyTable | None:
+    """The stopping table shipped beside ``law`` in ``directory`` (None if there is none).
+
+    Verified like every policy file; a table made for another standing law or
+    another walker is refused (PolicyFileError); one made for other model
+    parameters than the law's is not used (None: the search answers).
+    """
+    from pathlib import Path
+    from .policy import PolicyFileError, PolicyLibrary
+    where = Path(directory) / STOP_DIR
+    if not where.is_dir():
+        return None
+    table = PolicyLibrary.load(where).policies[0]
+    spec = law.spec
+    if (table.model != spec.model.removesuffix("_stand") + "_stop" or table.state_names != spec.top_names
+            or table.action_names != spec.stop_action_names):
+        raise PolicyFileError(where, f"not a stopping table of model {spec.body!r} (model {table.model!r})")
+    if table.metadata.get("standing_law_sha256") != law.table.metadata.get("content_sha256"):
+        raise PolicyFileError(where, "the stopping table was made for another standing law; rerun "
+                                     f"`walker_dp solve-stand --model {spec.body} --out {directory}`")
+    if table.metadata.get("params") != law.params.to_dict():
+        return None                   # made for other model parameters: the search answers instead
+    return table
+
+
 def stopping_step(top, law: StandingLaw, p=None, **candidates):
-    """``(step_angle, ankle_torque[, third action], post-impact value)`` of the best stopping step.
+    """``(step_angle, ankle_torque[, third action], post-impact value)`` of the stopping step.
 
     ``top`` is the TOP state the stopping step starts from: the planar
     walker's pitch rate (a float), the torso's ``(pitch_rate, torso_angle,
-    torso_rate)``.  One step of the Poincare model per candidate action (the
-    spec's ``landings``), its post-impact state scored by the standing value.
-    Returns None if no step lands in the standing basin (walk slower first).
+    torso_rate)``.  With the law's stopping table (``law.stopping``, shipped
+    beside it) the step is the table's multilinear interpolation at ``top``
+    and the value the interpolated post-impact cost-to-go of the nodes
+    (microseconds); without one, or for other parameters or candidates, it is
+    :func:`stopping_search` (one step of the Poincare model per candidate).
+    Returns None if no step lands in the standing basin (walk slower first):
+    with the table, when the interpolated value (a node without a step
+    counting as a fall) is not below a tenth of a fall, the law's own basin
+    test.
     """
-    p = law.params if p is None else p
-    actions, states, ok = law.spec.landings(np.atleast_1d(np.asarray(top, float)), p, **candidates)
-    cols = tuple(states[:, i] for i in range(states.shape[1]))
-    v = np.where(ok & law.contains(*cols), law.value(*cols), np.inf)
-    k = int(np.argmin(v))
-    if not np.isfinite(v[k]):
+    table = law.stopping
+    if table is None or (p is not None and p != law.params) or candidates:
+        actions, value = stopping_search(np.atleast_1d(np.asarray(top, float))[None, :], law, p, **candidates)
+        if not np.isfinite(value[0]):
+            return None
+        return tuple(float(a) for a in actions[0]) + (float(value[0]),)
+    pts = np.atleast_1d(np.asarray(top, float))
+    index, weight = table.grid.weights(pts)
+    value = float(np.sum(table.value.reshape(-1)[index] * weight))
+    if value >= 0.1 * law.fail_cost:          # the law's basin test, on the nodes' values
         return None
-    return tuple(float(a) for a in actions[k]) + (float(v[k]),)
+    acts = (table.actions[n] for n in table.action_names)      # clipped as PolicyTable.lookup does
+    return tuple(float(np.clip(np.sum(a.reshape(-1)[index] * weight), a.min(), a.max())) for a in acts) + (value,)
 
 
 @dataclass

@@ -603,6 +603,11 @@ class TorsoStandingSpec:
     stop_torque_step: float = 0.1                # N m
     stop_torso_targets: tuple = (-0.2, 0.4, 0.1)  # rad: first, last, step
     stop_max_time: float = 1.0                    # s, a stopping step lands within this (else not a candidate)
+    # the stopping table's TOP-state grid (first, last, step): the walking policies' grid of pitch rates and
+    # torso angles, and torso rates about the walking TOPs' (-0.05 .. 0)
+    stop_table_pitch_rates = (0.0, 3.0, 0.025)     # rad/s
+    stop_table_torso_angles = (-0.2, 0.5, 0.1)     # rad
+    stop_table_torso_rates = (-0.3, 0.3, 0.15)     # rad/s
 
     body = "torso"
     model = "torso_stand"
@@ -610,6 +615,8 @@ class TorsoStandingSpec:
     grid_names = torso.TorsoHooks.stand_grid   # the stand_law topic's dims (walker_sim's lookup)
     action_names = ("ankle_torque", "torso_target")
     evaluation = "krylov"
+    top_names = ("pitch_rate", "torso_angle", "torso_rate")        # what the stopping step starts from
+    stop_action_names = ("step_angle", "ankle_torque", "torso_target")
 
     def to_dict(self) -> dict:
         return {k: [list(x) if isinstance(x, tuple) else x for x in v] if isinstance(v, tuple) else v
@@ -655,18 +662,39 @@ class TorsoStandingSpec:
     def landings(self, top, p, step_angles=None, torques=None, torso_targets=None):
         """Candidate stopping steps from TOP state ``top`` = (pitch_rate, torso_angle, torso_rate).
 
-        Returns (actions (N, 3): step angle, torque, torso target; post-impact
-        states (N, 4) in (theta, omega, psi, nu); ok (N,)): phase 1 of the step
-        map (:func:`walker_sim.models.torso.stopping_landings`), then the impact.
+        ``top`` may also be N TOP states, shape (N, 3), integrated together.
+        Returns (actions (M, 3): step angle, torque, torso target; post-impact
+        states (M, 4) in (theta, omega, psi, nu), (N, M, 4) for N TOP states;
+        ok (M,) or (N, M)): phase 1 of the step map
+        (:func:`walker_sim.models.torso.stopping_landings`), then the impact.
         """
-        top = np.ravel(top)
-        w0, psi0, nu0 = (float(top[i]) if top.size > i else 0.0 for i in range(3))
+        top = np.asarray(top, float)
+        tops = np.atleast_2d(top)
+        if tops.shape[1] < 3:
+            tops = np.pad(tops, ((0, 0), (0, 3 - tops.shape[1])))
         phis = _axis(*self.stop_step_angles) if step_angles is None else np.sort(np.ravel(step_angles))
         taus = _axis(-p.max_ankle_torque, p.max_ankle_torque, self.stop_torque_step) if torques is None \
             else np.ravel(torques)
         psids = _axis(*self.stop_torso_targets) if torso_targets is None else np.ravel(torso_targets)
         p1 = replace(p, max_step_time=min(p.max_step_time, self.stop_max_time))
-        ok, th, om, ps, nu = torso.stopping_landings(w0, psi0, nu0, taus, psids, phis, p1)
+        ok, th, om, ps, nu = torso.stopping_landings(tops[:, 0], tops[:, 1], tops[:, 2], taus, psids, phis, p1)
         T, D, F = np.meshgrid(taus, psids, phis, indexing="ij")
-        return (np.stack([F.ravel(), T.ravel(), D.ravel()], axis=1),
-                np.stack([th.ravel(), om.ravel(), ps.ravel(), nu.ravel()], axis=1), ok.ravel())
+        n = tops.shape[0]
+        states = np.stack([a.reshape(n, -1) for a in (th, om, ps, nu)], axis=-1)
+        ok = ok.reshape(n, -1)
+        if top.ndim < 2:
+            states, ok = states[0], ok[0]
+        return np.stack([F.ravel(), T.ravel(), D.ravel()], axis=1), states, ok
+
+    def land(self, tops, actions, p):
+        """Post-impact states (N, 4) and ok (N,) of the given stopping steps (N, 3) from TOP states (N, 3)."""
+        tops, actions = np.atleast_2d(tops), np.atleast_2d(actions)
+        p1 = replace(p, max_step_time=min(p.max_step_time, self.stop_max_time))
+        ok, th, om, ps, nu = torso.stopping_landing(tops[:, 0], tops[:, 1], tops[:, 2], actions[:, 1],
+                                                    actions[:, 2], actions[:, 0], p1)
+        return np.stack([th, om, ps, nu], axis=-1), ok
+
+    def stopping_axes(self, p) -> list:
+        """The TOP-state grid of the stopping table: pitch rate, torso angle, torso rate."""
+        return [_axis(*self.stop_table_pitch_rates), _axis(*self.stop_table_torso_angles),
+                _axis(*self.stop_table_torso_rates)]
