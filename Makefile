@@ -45,6 +45,7 @@ policies: $(STAMP)
 	$(VENV)/bin/walker_dp solve --model planar --out policies/planar
 	$(VENV)/bin/walker_dp solve-stand --out policies/planar_stand
 	$(VENV)/bin/walker_dp solve --model torso --out policies/torso --vertical-out policies/torso_vertical
+	$(VENV)/bin/walker_dp solve-stand --model torso --out policies/torso_stand
 	nice -n 10 $(VENV)/bin/walker_dp solve --model roll --out policies/roll
 
 # the three robustness reports (about 2.5, 3.5 and 5 min on 2 cores)

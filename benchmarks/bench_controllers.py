@@ -2,8 +2,10 @@
 
 Times the work the controller node does for one TOP (the law lookup at the
 TOP pitch rate) for dp, dp blended, gain_scheduled and lqr, the stopping
-step chosen at a TOP, and the standing law plus one simulator tick in stand
-mode. Medians over many calls, in microseconds.
+step chosen at a TOP (the search over every candidate step, and the stopping
+table that replaces it, for the planar walker and the walker with a torso),
+and the standing law plus one simulator tick in stand mode. Medians over many
+calls, in microseconds.
 """
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ import numpy as np
 from walker_dp_controller.control_laws import LawFactory
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
-from walker_dp_controller.standing import load_standing_law, stopping_step
+from walker_dp_controller.standing import load_standing_law, stopping_search, stopping_step
 from walker_sim.simulator import Simulator
 
 
@@ -41,7 +43,18 @@ def main():
         print(f"{'TOP -> actions, ' + kind + ' (' + mode + ')':44s} {us:12.1f}")
     law = load_standing_law()
     rates = [(float(x),) for x in np.linspace(0.3, 1.8, 200)]
-    print(f"{'stopping step chosen at a TOP':44s} {per_call_us(lambda x: stopping_step(x, law), rates, 1):12.1f}")
+    print(f"{'stopping step at a TOP, planar: search':44s} "
+          f"{per_call_us(lambda x: stopping_search([[x]], law), rates[::10], 1):12.1f}")
+    print(f"{'stopping step at a TOP, planar: table':44s} {per_call_us(lambda x: stopping_step(x, law), rates, 1):12.1f}")
+    torso_law = load_standing_law(body="torso")
+    torso_lib = PolicyLibrary.load(default_policy_dir("torso"))
+    eqs = [(p.equilibrium["top_pitch_rate"], p.equilibrium["torso_top_angle"], p.equilibrium["torso_top_rate"])
+           for p in torso_lib.policies if p.v <= 10.0]
+    tops = [tuple(x) for x in np.random.default_rng(2).uniform([0.3, -0.1, -0.05], [2.2, 0.45, 0.0], (200, 3))]
+    print(f"{'stopping step at a TOP, torso: search':44s} "
+          f"{per_call_us(lambda *x: stopping_search([x], torso_law), eqs[::3], 1):12.1f}")
+    print(f"{'stopping step at a TOP, torso: table':44s} "
+          f"{per_call_us(lambda *x: stopping_step(x, torso_law), tops, 1):12.1f}")
     pts = [tuple(p) for p in np.random.default_rng(1).uniform([-0.1, -0.3], [0.1, 0.3], (5000, 2))]
     print(f"{'standing law, one 1 ms tick (lookup)':44s} {per_call_us(law, pts):12.2f}")
     sim = Simulator()
