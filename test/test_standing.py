@@ -6,8 +6,7 @@ import pytest
 
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyFileError, PolicyLibrary
-from walker_dp_controller.standing import (REST_TOL, STOP_DIR, StandingSpec, design_standing_law,
-                                           design_stopping_table, load_standing_law, run_walk_stop_stand,
+from walker_dp_controller.standing import (REST_TOL, STOP_DIR, load_standing_law, run_walk_stop_stand,
                                            stopping_search, stopping_step, stopping_value)
 from walker_sim.simulator import Simulator
 
@@ -22,10 +21,15 @@ def law():
     return load_standing_law()
 
 
-def test_shipped_standing_law_is_what_the_design_gives():
-    shipped = load_standing_law().table
-    fresh = design_standing_law(StandingSpec())
-    np.testing.assert_array_equal(fresh.actions["ankle_torque"], shipped.actions["ankle_torque"])
+def test_solve_stand_writes_the_shipped_standing_law_and_stopping_table(tmp_path, capsys):
+    from walker_dp_controller.cli import main
+    assert main(["solve-stand", "--out", str(tmp_path)]) == 0
+    assert "stopping table (301 TOP states" in capsys.readouterr().out
+    shipped, fresh = load_standing_law(), load_standing_law(tmp_path)
+    np.testing.assert_array_equal(fresh.table.actions["ankle_torque"], shipped.table.actions["ankle_torque"])
+    for name in shipped.stopping.action_names:
+        np.testing.assert_array_equal(fresh.stopping.actions[name], shipped.stopping.actions[name])
+    np.testing.assert_allclose(fresh.stopping.value, shipped.stopping.value, rtol=1e-8, atol=1e-9)  # the LU's last bits
 
 
 def test_standing_law_respects_the_torque_limit(law):
@@ -46,15 +50,6 @@ def test_a_stopping_step_exists_from_each_equilibrium(lib, law, v):
     top = lib.by_v(v).equilibrium["top_pitch_rate"]
     st = stopping_step(top, law)
     assert st is not None and np.isfinite(stopping_value([top], [st[:-1]], law)[0])
-
-
-def test_shipped_stopping_table_is_what_the_design_gives(law):
-    shipped = law.stopping
-    assert shipped is not None and shipped.state_names == ("pitch_rate",)
-    fresh = design_stopping_table(law)
-    for name in shipped.action_names:
-        np.testing.assert_array_equal(fresh.actions[name], shipped.actions[name])
-    np.testing.assert_allclose(fresh.value, shipped.value, rtol=1e-12)
 
 
 def test_the_stopping_tables_steps_land_as_well_as_the_search(law):
