@@ -192,7 +192,7 @@ def test_cli_writes_the_report_and_figures(tmp_path, small_lib, capsys, scaffold
 
 
 @pytest.mark.parametrize("argv, msg", [
-    (["robustness", "--model", "torso", "--controllers", "lqr"], "DP tables only"),
+    (["robustness", "--model", "torso", "--controllers", "lqr,pid"], "--controllers"),
     (["robustness", "--model", "biped"], "biped"),
     (["robustness", "--controllers", "dp,mpc"], "--controllers"),
     (["robustness", "--policies", "MISSING"], "cannot load policies"),
@@ -213,7 +213,7 @@ def test_cli_refuses_bad_input(argv, msg, capsys, tmp_path):
 ])
 def test_cli_writes_the_torso_and_roll_reports(model, figures, words, tmp_path, capsys, scaffold_spy, coarse_quick):
     """walker_dp robustness --model torso|roll on a one-policy library: the DP tables' report and
-    its two figures, from the same scaffold writer as the planar report; the linear laws are planar only."""
+    its two figures, from the same scaffold writer as the planar report (the linear laws: test_robustness_laws.py)."""
     src = default_policy_dir(model)
     d = tmp_path / "pols"
     d.mkdir()

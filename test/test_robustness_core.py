@@ -195,7 +195,8 @@ def _args(**kw):
 
 @pytest.mark.parametrize("kw, msg", [
     ({"model": "biped"}, "model 'biped' is not available in this build; use --model planar or torso"),
-    ({"model": "roll", "controllers": "lqr"}, "the roll walker has DP tables only"),
+    ({"model": "roll", "controllers": "lqr,lqr"}, "--controllers takes a comma-separated subset of dp, "
+                                                  "gain_scheduled, lqr; got 'lqr,lqr'"),
     ({"controllers": "dp,mpc"}, "--controllers takes a comma-separated subset of dp, gain_scheduled, lqr; "
                                 "got 'dp,mpc'"),
     ({"controllers": ""}, "--controllers takes a comma-separated subset"),

@@ -332,7 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
             model_arg, policies_arg)
 
     rb = command("robustness", cmd_robustness, "basin, pushes, terrain, model mismatch and TOP noise of each "
-                                               "policy (planar: DP vs gain-scheduled vs LQR); writes "
+                                               "policy and controller type (DP vs gain-scheduled vs LQR); writes "
                                                "docs/robustness.md (torso, roll: docs/robustness_<model>.md)",
                  model_arg, policies_arg)
     rb.add_argument("--out", default=None,
@@ -340,8 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "for planar, docs/robustness_torso.md, docs/robustness_torso_vertical.md, "
                          "docs/robustness_roll.md)")
     rb.add_argument("--controllers", default=None,
-                    help="comma-separated controller types (planar; default dp,gain_scheduled,lqr); "
-                         "the other walkers have dp only")
+                    help="comma-separated controller types of dp,gain_scheduled,lqr (default: all three for "
+                         "planar, dp for the other walkers)")
     rb.add_argument("--quick", action="store_true", help="coarse scans, 3 seeds, no simulator check (seconds)")
     rb.add_argument("--no-sim-check", action="store_true", help="skip re-running thresholds on the 1 ms simulator")
     rb.add_argument("--quiet", action="store_true", help="no progress lines")

@@ -8,12 +8,16 @@ metrics are :mod:`walker_dp_controller.analysis.robustness.<body>`
 its metrics and differ by their policy folder (``torso-vertical``: the torso
 metrics on ``policies/torso_vertical``, its own report and figure names).
 
-A metrics module provides ``CONTROLLERS`` (the control laws it compares),
-``Spec`` (a :class:`.core.SpecBase` dataclass), ``evaluate_library(library,
-[controllers,] spec, progress=...)`` (``controllers`` where it compares
-several), ``REPORT_STEM`` (the report's file stem and figure prefix, a format
-string of the walker's ``policy_dir``), ``format_report(results, spec,
-seconds, command, stem)`` and ``write_figures(results, spec, out_dir, stem)``.
+A metrics module provides ``CONTROLLERS`` (the control laws its report
+compares by default; every walker takes any subset of
+:data:`walker_dp_controller.control_laws.CONTROLLER_TYPES`), ``Spec`` (a
+:class:`.core.SpecBase` dataclass), ``evaluate_laws(laws, tables, spec,
+progress=...)`` (``laws``: {controller: [law per policy]} of
+:func:`.core.controller_laws`, ``tables``: the library's policies; returns
+{controller: [result per policy]}), ``REPORT_STEM`` (the report's file stem
+and figure prefix, a format string of the walker's ``policy_dir``),
+``format_report(results, spec, seconds, command, stem)`` and
+``write_figures(results, spec, out_dir, stem)``.
 """
 from __future__ import annotations
 
@@ -24,6 +28,8 @@ from pathlib import Path
 from types import ModuleType
 
 from ...cli_support import CliError, check_model, load_library, write_report
+from ...control_laws import CONTROLLER_TYPES
+from .core import controller_laws
 
 
 def metrics_module(model: str) -> ModuleType:
@@ -49,16 +55,10 @@ def report_stem(model: str) -> str:
 
 
 def _controllers(model: str, metrics: ModuleType, given) -> list:
-    allowed = metrics.CONTROLLERS
-    if len(allowed) == 1:
-        if given is not None and given != allowed[0]:
-            raise CliError(f"--controllers: the {model} walker has DP tables only (the linear laws "
-                           f"are for the planar walker); leave it out or give {allowed[0]}")
-        return list(allowed)
-    text = ",".join(allowed) if given is None else given
+    text = ",".join(metrics.CONTROLLERS) if given is None else given
     kinds = [k.strip() for k in text.split(",") if k.strip()]
-    if not kinds or any(k not in allowed for k in kinds):
-        raise CliError(f"--controllers takes a comma-separated subset of {', '.join(allowed)}; got {text!r}")
+    if not kinds or any(k not in CONTROLLER_TYPES for k in kinds) or len(set(kinds)) < len(kinds):
+        raise CliError(f"--controllers takes a comma-separated subset of {', '.join(CONTROLLER_TYPES)}; got {text!r}")
     return kinds
 
 
@@ -66,7 +66,8 @@ def run_command(args) -> int:
     """``walker_dp robustness``: evaluate every policy (and controller), write the report and its figures.
 
     ``args``: ``model``, ``policies`` (None: the shipped ones), ``out`` (None:
-    :func:`default_out`), ``controllers`` (None: all the walker has),
+    :func:`default_out`), ``controllers`` (comma-separated controller types;
+    None: the walker's ``CONTROLLERS``),
     ``quick``, ``no_sim_check``, ``quiet``.  Bad input raises CliError.
     """
     metrics = metrics_module(args.model)
@@ -84,10 +85,10 @@ def run_command(args) -> int:
             at = "" if v is None else f" v={v:g}"     # the torso loop batches every policy at once
             print(f"  {kind}{at} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
 
-    evaluate = metrics.evaluate_library
-    results = (evaluate(lib, kinds, spec, progress=progress) if len(metrics.CONTROLLERS) > 1
-               else evaluate(lib, spec, progress=progress))
+    results = metrics.evaluate_laws(controller_laws(lib, kinds), lib.policies, spec, progress=progress)
     written = metrics.write_figures(results, spec, out.parent / "figures", stem)
-    command = f"walker_dp robustness --model {args.model}" + (" --quick" if args.quick else "")
+    command = (f"walker_dp robustness --model {args.model}"
+               + ("" if kinds == list(metrics.CONTROLLERS) else f" --controllers {','.join(kinds)}")
+               + (" --quick" if args.quick else ""))
     text = metrics.format_report(results, spec, time.perf_counter() - t0, command, stem)
     return write_report(out, text, written)

@@ -16,6 +16,11 @@ report shares is here:
 * :func:`terrain_walk`: steps walked before a fall on seeded terrain, per
   amplitude, from a walker's 1 ms closed loop (:class:`TerrainWalk`,
   :meth:`Report.terrain`);
+* :func:`controller_laws`: the laws of each controller type for every policy
+  (the DP tables or the linear laws, :class:`.control_laws.LawFactory`), which
+  every walker's rollouts take in place of a table (:func:`lookup_rows`: many
+  laws, one per row), and :meth:`Report.summary`, the report's comparison of
+  the controller types;
 * :class:`PolicyResult`: the base of a walker's per-policy metrics;
 * :class:`Report`: the markdown writer (the generated-by header, sections,
   per-policy tables, findings, the 1 ms cross-check section), the cell
@@ -128,6 +133,56 @@ def holds_speed(alive, rates, x_star, band: float) -> np.ndarray:
     """No fall and the mean of the last 10 TOP rates of ``rates`` (N, steps + 1) within ``band`` (a fraction) of x*."""
     with np.errstate(invalid="ignore"):
         return alive & (np.abs(np.mean(rates[:, -10:], axis=1) - x_star) <= band * x_star)
+
+
+# --- control laws ----------------------------------------------------------------
+
+def controller_laws(library, controllers) -> dict:
+    """{controller type: [the law of each policy of ``library``, in its order]}, for every walker.
+
+    One :class:`walker_dp_controller.control_laws.LawFactory` per type (the
+    ``dp`` tables, or the linear laws fitted on the walker's own return map),
+    each policy's law at its own equilibrium speed.  A law has ``lookup``,
+    ``v`` and ``equilibrium`` like a policy table, so every rollout takes a law.
+    """
+    from ...control_laws import LawFactory
+    out = {}
+    for kind in controllers:
+        factory = LawFactory(library, kind)
+        out[kind] = [factory.law_for(i, pol.equilibrium["forward_speed"]) for i, pol in enumerate(library.policies)]
+    return out
+
+
+def lookup_rows(laws, owner, x) -> dict:
+    """The actions of ``laws[owner[i]]`` at the states ``x[i]`` (n, d): {action: (n,)}, one lookup per law."""
+    owner = np.asarray(owner, dtype=int).reshape(-1)
+    x = np.asarray(x, dtype=float).reshape(owner.size, -1)
+    out = {}
+    for k in np.unique(owner):
+        m = owner == k
+        for name, a in laws[k].lookup(x[m]).items():
+            out.setdefault(name, np.empty(owner.size))[m] = np.reshape(a, -1)
+    return out
+
+
+class RowLaws(NamedTuple):
+    """Many laws as one: row i of a lookup is ``laws[owner[i]]``'s (:func:`lookup_rows`)."""
+
+    laws: list
+    owner: np.ndarray
+
+    def lookup(self, x) -> dict:
+        return lookup_rows(self.laws, self.owner, x)
+
+
+def split_by_controller(rows: list, controllers, n: int) -> dict:
+    """{controller: its ``n`` rows} of ``rows`` laid out controller by controller."""
+    return {k: rows[j * n:(j + 1) * n] for j, k in enumerate(controllers)}
+
+
+def by_controller(results) -> dict:
+    """``results`` as {controller: rows}: a list is the DP tables' (``{"dp": results}``)."""
+    return dict(results) if isinstance(results, dict) else {"dp": list(results)}
 
 
 # --- threshold scans -------------------------------------------------------------
@@ -369,6 +424,12 @@ def extreme(rows, value: Callable, fn: Callable = min, fmt: str = ".3f", end: Ca
     return f"{'>= ' if end is not None and end(r) else ''}{value(r):{fmt}}{unit} (v = {r.v:g})"
 
 
+#: How a report names each controller type (:data:`walker_dp_controller.control_laws.CONTROLLER_TYPES`).
+CONTROLLER_NAMES = {"dp": "`dp` = the shipped DP tables (the paper)",
+                    "gain_scheduled": "`gain_scheduled` = linear laws fitted to the tables at each equilibrium",
+                    "lqr": "`lqr` = discrete LQR on the linearised return map"}
+
+
 class Report:
     """A markdown report being written: lines, per-policy tables and the 1 ms cross-check section."""
 
@@ -386,9 +447,9 @@ class Report:
         """``## title``, then each non-empty note as a paragraph."""
         self.add(f"## {title}", "", *(line for note in notes if note for line in (note, "")))
 
-    def findings(self, lines):
+    def findings(self, lines, title: str = "Findings"):
         """The ``## Findings`` section: one bullet per line."""
-        self.section("Findings")
+        self.section(title)
         self.add(*(f"* {s}" for s in lines), "")
 
     def table(self, header: str, align: str, rows):
@@ -401,7 +462,29 @@ class Report:
         self.table("v | speed (m/s) | " + " | ".join(cols), "|---:|---:|" + align,
                    ([f"{r.v:g}", f"{r.forward_speed:.3f}", *cells(i, r)] for i, r in enumerate(results)))
 
-    def cross_check(self, checks, intro: Callable, limit: int | None = None, gap: bool = False):
+    def summary(self, results: dict, columns, *notes, title: str = "Summary (over all speeds)"):
+        """The per-controller comparison: a section of one row per controller of ``results`` {controller: rows}.
+
+        ``columns`` [(header, align, cell(rows) -> str)]: each column's cell
+        over that controller's rows (one per policy).
+        """
+        self.section(title, *notes)
+        self.table("controller | " + " | ".join(h for h, _, _ in columns), "|---|" + "".join(a for _, a, _ in columns),
+                   ([k, *(cell(rs) for _, _, cell in columns)] for k, rs in results.items()))
+
+    @staticmethod
+    def controllers_text(kinds) -> str:
+        """The sentence naming the controller types ``kinds`` a report compares."""
+        return ("Controllers: " + ", ".join(CONTROLLER_NAMES[k] for k in kinds)
+                + " (`walker_dp_controller/control_laws.py`, `linear_laws.py`).")
+
+    @staticmethod
+    def controller_title(title: str, controller: str, compared: bool) -> str:
+        """A section's title, with `` (`controller`)`` after it where the report compares controllers."""
+        return f"{title} (`{controller}`)" if compared else title
+
+    def cross_check(self, checks, intro: Callable, limit: int | None = None, gap: bool = False,
+                    title: str = "Cross-check on the 1 ms simulator"):
         """The 1 ms simulator section: ``checks`` [(who, (label, step map ok, simulator ok))].
 
         ``intro(agree, total)`` is its paragraph; then each disagreement (the
@@ -410,7 +493,7 @@ class Report:
         if not checks:
             return
         agree = sum(c[1] == c[2] for _, c in checks)
-        self.add("## Cross-check on the 1 ms simulator", "", intro(agree, len(checks)))
+        self.add(f"## {title}", "", intro(agree, len(checks)))
         if gap:
             self.add("")
         self.add(*(f"* disagreement: {who} {c[0]}: step map {ok_word(c[1])}, simulator {ok_word(c[2])}"

@@ -49,12 +49,12 @@ import numpy as np
 
 from walker_sim import perturbations as pert
 from walker_sim.models.planar import PlanarParams
-from ...control_laws import CONTROLLER_TYPES, LawFactory
-from .core import Figures, PolicyResult, Report, SpecBase, bracket, closed_loop, ge, holds_speed, intervals, \
-    most_common, run_on_simulator, threshold, unit_noise
+from ...control_laws import CONTROLLER_TYPES
+from .core import Figures, PolicyResult, Report, SpecBase, bracket, closed_loop, controller_laws, ge, holds_speed, \
+    intervals, most_common, run_on_simulator, threshold, unit_noise
 
 P = PlanarParams()
-CONTROLLERS = CONTROLLER_TYPES    # the control laws compared (the other walkers: the DP tables only)
+CONTROLLERS = CONTROLLER_TYPES    # the control laws compared by default (the other walkers: the DP tables)
 REPORT_STEM = "robustness"        # docs/robustness.md, figures/robustness_*.png: the first report
 
 
@@ -336,16 +336,23 @@ def evaluate_law(law, spec: RobustnessSpec = RobustnessSpec(), params: PlanarPar
 def evaluate_library(library, controllers=CONTROLLER_TYPES, spec: RobustnessSpec = RobustnessSpec(),
                      params: PlanarParams = P, progress=None) -> dict:
     """{controller: [PolicyRobustness per policy, by ascending speed]}."""
+    return evaluate_laws(controller_laws(library, controllers), library.policies, spec, params, progress)
+
+
+def evaluate_laws(laws: dict, tables, spec: RobustnessSpec = RobustnessSpec(), params: PlanarParams = P,
+                  progress=None) -> dict:
+    """{controller: [PolicyRobustness per law]} of :func:`.core.controller_laws`' laws; ``progress(kind, v)`` after each.
+
+    ``tables``: the library's policies (the other walkers' basin grids come
+    from them; here unused).
+    """
     out = {}
-    for kind in controllers:
-        factory = LawFactory(library, kind)
-        rows = []
-        for i, pol in enumerate(library.policies):
-            law = factory.law_for(i, pol.equilibrium["forward_speed"])
-            rows.append(evaluate_law(law, spec, params))
+    for kind, row in laws.items():
+        out[kind] = []
+        for law in row:
+            out[kind].append(evaluate_law(law, spec, params))
             if progress:
-                progress(kind, pol.v)
-        out[kind] = rows
+                progress(kind, law.v)
     return out
 
 
@@ -361,12 +368,8 @@ def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: 
         "the same numbers. Pure core only (`walker_dp_controller/analysis/robustness/planar.py`, "
         "`walker_sim/perturbations.py`). The torso and roll walkers have their own reports "
         "(`docs/robustness_torso.md`, `docs/robustness_roll.md`).", "")
-    names = {"dp": "`dp` = the shipped DP tables (the paper)",
-             "gain_scheduled": "`gain_scheduled` = linear laws fitted to the tables at each equilibrium",
-             "lqr": "`lqr` = discrete LQR on the linearised return map"}
-    add("Controllers: " + ", ".join(names[k] for k in kinds) + " (`walker_dp_controller/control_laws.py`, "
-        "`linear_laws.py`). Each row is one policy (one speed), started at its own equilibrium TOP pitch "
-        "rate x*.", "")
+    add(rep.controllers_text(kinds) + " Each row is one policy (one speed), started at its own equilibrium TOP "
+        "pitch rate x*.", "")
     rep.findings(findings(results, spec))
     rep.section("Protocol")
     add(f"* Tolerance: within {spec.tol} rad/s of x*.")
@@ -440,15 +443,15 @@ def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: 
           f"all steps and seeds at sigma = {spec.noise_rms_sigma} rad/s; *falls* where some seed falls at "
           "that sigma.\n\n"
           f"![noise](figures/{stem}_noise.png)")
-    rep.section("Summary (over all speeds)")
-    rep.table("controller | basin fraction mean / min | push fwd min (N s) | push back min (N s) | "
-              "terrain min (mm) | mass range (intersection) | noise sigma min (rad/s)",
-              "|---|---|---:|---:|---:|---|---:|",
-              ([k, f"{np.mean([r.basin_fraction for r in rs]):.2f} / {min(r.basin_fraction for r in rs):.2f}",
-                f"{min(r.push_forward for r in rs):.3f}", f"{min(r.push_backward for r in rs):.3f}",
-                f"{min(r.terrain for r in rs) * 1000:.1f}",
-                f"{max(r.mass[0] for r in rs):.2f}-{min(r.mass[1] for r in rs):.2f}",
-                f"{min(r.noise for r in rs):.3f}"] for k, rs in results.items()))
+    rep.summary(results, [
+        ("basin fraction mean / min", "---|", lambda rs: f"{np.mean([r.basin_fraction for r in rs]):.2f} / "
+                                                         f"{min(r.basin_fraction for r in rs):.2f}"),
+        ("push fwd min (N s)", "---:|", lambda rs: f"{min(r.push_forward for r in rs):.3f}"),
+        ("push back min (N s)", "---:|", lambda rs: f"{min(r.push_backward for r in rs):.3f}"),
+        ("terrain min (mm)", "---:|", lambda rs: f"{min(r.terrain for r in rs) * 1000:.1f}"),
+        ("mass range (intersection)", "---|",
+         lambda rs: f"{max(r.mass[0] for r in rs):.2f}-{min(r.mass[1] for r in rs):.2f}"),
+        ("noise sigma min (rad/s)", "---:|", lambda rs: f"{min(r.noise for r in rs):.3f}")])
     rep.cross_check(
         [(f"{k} v={r.v:g}", c) for k in kinds for r in results[k] for c in r.sim_checks],
         lambda agree, n: (

@@ -58,12 +58,13 @@ from walker_sim import perturbations as pert
 from walker_sim.models import roll
 from walker_sim.models.roll import RollParams
 from ...problems.roll import clip_action, policy_actions
-from .core import Figures, Loop, PolicyResult, Report, SpecBase, Threshold, bracket, closed_loop, extreme, \
-    holds_speed, intervals, inward as _inward, most_common, run_on_simulator, run_parts, scan_thresholds, \
-    terrain_walk, unit_noise
+from .core import Figures, Loop, PolicyResult, Report, RowLaws, SpecBase, Threshold, bracket, by_controller, \
+    closed_loop, extreme, holds_speed, intervals, inward as _inward, most_common, run_on_simulator, run_parts, \
+    scan_thresholds, split_by_controller, terrain_walk, unit_noise
 
 P = RollParams()
-CONTROLLERS = ("dp",)
+CONTROLLERS = ("dp",)      # compared by default: the DP tables (``--controllers`` adds the linear laws)
+COLORS = {"dp": "C0", "gain_scheduled": "C1", "lqr": "C2"}
 REPORT_STEM = "robustness_{policy_dir}"
 
 
@@ -128,19 +129,22 @@ def mismatched_step(x, step_angle, step_roll, ankle_torque, params: RollParams =
 
 
 def rollout(law, x0, steps: int, params: RollParams = P, push=None, noise=None, mass=None, leg_length=None,
-            torque_limit=None) -> Loop:
+            torque_limit=None, owner=None) -> Loop:
     """n closed loops at once from ``x0`` (n, 3): a :class:`.core.Loop` (fall codes of ``roll.REASONS``).
 
-    ``push`` (n, 2): (forward, lateral +y) N s at the first TOP, after its
-    action is chosen; ``noise`` (n, steps, 3) added to the state the law sees;
-    ``mass``, ``leg_length``, ``torque_limit`` (n,): scales of the simulated walker.
+    ``law``: a policy table or a law (``lookup``); with ``owner`` (n,) a list
+    of them, row i run by ``law[owner[i]]``.  ``push`` (n, 2): (forward,
+    lateral +y) N s at the first TOP, after its action is chosen; ``noise``
+    (n, steps, 3) added to the state the law sees; ``mass``, ``leg_length``,
+    ``torque_limit`` (n,): scales of the simulated walker.
     """
     x0 = np.atleast_2d(x0)
     mass, leg, lim = (np.ones(x0.shape[0]) * (1.0 if a is None else np.asarray(a, dtype=float))
                       for a in (mass, leg_length, torque_limit))
 
     def step(k, i, xs):
-        phi, phr, tau = policy_actions(law, xs if noise is None else xs + noise[i, k], params)
+        who = law if owner is None else RowLaws(law, np.asarray(owner)[i])
+        phi, phr, tau = policy_actions(who, xs if noise is None else xs + noise[i, k], params)
         if k == 0 and push is not None:
             dw, dr = roll.push_velocity_change(0.0, xs[:, 1], push[i, 0], push[i, 1], params)
             xs = xs + np.column_stack([dw, np.zeros(i.size), dr])
@@ -217,35 +221,50 @@ def _experiments(x_star: float, spec: RollRobustnessSpec) -> dict:
             "torque": (1.0, 0.0, scaled("torque_limit"), speed_held)}
 
 
-def _batch(law, parts, steps, params) -> list:
-    """One rollout over the concatenated rows of ``parts`` (rollout kwargs); one Loop per part."""
-    return run_parts(parts, partial(rollout, law, steps=steps, params=params),
+def _batch(laws, parts, steps, params) -> list:
+    """One rollout over the concatenated rows of ``parts`` (rollout kwargs with ``owner``: the index of the
+    law in ``laws`` running each row); one Loop per part."""
+    return run_parts(parts, partial(rollout, laws, steps=steps, params=params),
                      {"x0": None, "push": lambda n: np.zeros((n, 2)), "noise": lambda n: np.zeros((n, steps, 3)),
-                      "mass": np.ones, "leg_length": np.ones, "torque_limit": np.ones})
+                      "mass": np.ones, "leg_length": np.ones, "torque_limit": np.ones, "owner": None})
 
 
 def thresholds(law, x_star: float, spec: RollRobustnessSpec, params: RollParams = P, names=METRICS, extra=()):
-    """({name: Threshold}, [Loop per part of ``extra``]): scan, then refine, each one batched rollout.
+    """({name: Threshold}, [Loop per part of ``extra``]) of one law: :func:`thresholds_of` of ``[law]``."""
+    th, extra_res = thresholds_of([law], [x_star], spec, params, names, [extra])
+    return th[0], extra_res[0]
 
-    ``extra``: more rollout kwargs run with the scan (the basin).
+
+def thresholds_of(laws, x_stars, spec: RollRobustnessSpec, params: RollParams = P, names=METRICS, extras=None):
+    """([{name: Threshold}] per law, [[Loop per part of ``extras[p]``]] per law): scan, then refine.
+
+    Every candidate of every metric of every law (``laws[p]`` from its
+    equilibrium pitch rate ``x_stars[p]``) in one batched rollout per stage.
+    ``extras[p]``: more rollout kwargs of law p run with the scan (the basin).
     """
-    exps = _experiments(x_star, spec)
+    n = len(laws)
+    exps = [_experiments(w, spec) for w in x_stars]
+    extras = [()] * n if extras is None else extras
     extra_res = []
+
+    def own(part, p):
+        return {**part, "owner": np.full(len(part["x0"]), p)}
 
     def run(values):
         ks = list(values)
-        parts = [exps[k][2](values[k][0]) for k in ks]
-        res = _batch(law, parts + ([] if extra_res else list(extra)), spec.steps, params)
+        parts = [own(exps[p][k][2](values[k][p]), p) for p in range(n) for k in ks]
+        more = [] if extra_res else [own(e, p) for p in range(n) for e in extras[p]]
+        res = _batch(laws, parts + more, spec.steps, params)
         if not extra_res:
-            extra_res.append(res[len(ks):])
-        out = {}
-        for k, r in zip(ks, res):
-            ok, why = exps[k][3](r, values[k][0])
-            out[k] = (np.asarray(ok)[None], [list(why)])
-        return out
+            rest = iter(res[len(parts):])
+            extra_res.extend([next(rest) for _ in extras[p]] for p in range(n))
+        judged = [exps[p][k][3](r, values[k][p]) for (p, k), r in zip([(p, k) for p in range(n) for k in ks], res)]
+        return {k: (np.array([np.asarray(judged[p * len(ks) + j][0]) for p in range(n)]),
+                    [list(judged[p * len(ks) + j][1]) for p in range(n)]) for j, k in enumerate(ks)}
 
-    scans = scan_thresholds({k: exps[k][:2] for k in names}, run, spec.scan, spec.refine, rerun_ends=False)
-    return {k: sc.threshold(0) for k, sc in scans.items()}, extra_res[0]
+    ranges = {k: exps[0][k][:2] for k in names} if n else {}
+    scans = scan_thresholds(ranges, run, spec.scan, spec.refine, rows=n, rerun_ends=False)
+    return [{k: sc.threshold(p) for k, sc in scans.items()} for p in range(n)], extra_res
 
 
 def push_outcome(law, x_star: float, impulse: float, lateral: float, spec: RollRobustnessSpec,
@@ -330,40 +349,72 @@ class RollPolicyRobustness(PolicyResult):
 
 
 def evaluate_policy(law, spec: RollRobustnessSpec = RollRobustnessSpec(), params: RollParams = P,
-                    sim_check: bool = False) -> RollPolicyRobustness:
-    """All metrics of one policy table (``lookup``, ``v``, ``equilibrium``, ``state_axes``)."""
-    e = law.equilibrium
-    w = float(e["top_pitch_rate"])
-    rolls, rates = (a[(len(a) // 2) % spec.basin_stride::spec.basin_stride] for a in law.state_axes[1:])
-    ws = np.linspace(0.0, params.max_pitch_rate, spec.basin_pitch_rates)
-    R, RR = np.meshgrid(rolls, rates, indexing="ij")
-    x0 = np.vstack([[w, 0.0, 0.0], [w + 0.01, 0.0, 0.0], np.column_stack([np.full(R.size, w), R.ravel(), RR.ravel()]),
-                    np.column_stack([ws, np.zeros((ws.size, 2))])])
-    th, (rb,) = thresholds(law, w, spec, params, extra=[{"x0": x0}])
-    ok = recovered(rb, w, spec)
-    cycle = float(np.max(np.abs(rb.states[1, -10:, 0] - w))) if rb.alive[1] else np.inf
-    res = RollPolicyRobustness(
-        float(law.v), float(e["forward_speed"]), w, float(e.get("spectral_radius", np.nan)), bool(ok[0]), cycle,
-        rolls.tolist(), rates.tolist(), ok[2:2 + R.size].reshape(R.shape).tolist(), ws.tolist(),
-        ok[2 + R.size:].tolist(), th["push_forward"], th["push_backward"], th["push_lateral"], th["noise"],
-        th["roll_noise"], (th["mass_lo"].value, th["mass_hi"].value), (th["leg_lo"].value, th["leg_hi"].value),
-        th["torque"])
-    if sim_check:
-        res.sim_checks = sim_checks(law, w, {k: getattr(res, "push_" + k).value
-                                             for k in ("forward", "backward", "lateral")}, spec, params)
-    return res
+                    sim_check: bool = False, table=None) -> RollPolicyRobustness:
+    """All metrics of one law (``lookup``, ``v``, ``equilibrium``); the basin grid from ``table``'s axes
+    (None: the law is the policy table)."""
+    return evaluate_rows([law], [law if table is None else table], spec, params, [sim_check])[0]
+
+
+def evaluate_rows(laws, tables, spec: RollRobustnessSpec = RollRobustnessSpec(), params: RollParams = P,
+                  sim_check=None) -> list:
+    """[RollPolicyRobustness per law]: law p from its equilibrium, its basin on ``tables[p]``'s roll axes.
+
+    Every law's basin and threshold candidates share one batched rollout per
+    stage (:func:`thresholds_of`); ``sim_check[p]``: re-run law p's push
+    thresholds on the 1 ms simulator.
+    """
+    grids = []
+    for law, table in zip(laws, tables):
+        w = float(law.equilibrium["top_pitch_rate"])
+        rolls, rates = (a[(len(a) // 2) % spec.basin_stride::spec.basin_stride] for a in table.state_axes[1:])
+        ws = np.linspace(0.0, params.max_pitch_rate, spec.basin_pitch_rates)
+        R, RR = np.meshgrid(rolls, rates, indexing="ij")
+        x0 = np.vstack([[w, 0.0, 0.0], [w + 0.01, 0.0, 0.0],
+                        np.column_stack([np.full(R.size, w), R.ravel(), RR.ravel()]),
+                        np.column_stack([ws, np.zeros((ws.size, 2))])])
+        grids.append((w, rolls, rates, ws, R.shape, x0))
+    ths, extra = thresholds_of(laws, [g[0] for g in grids], spec, params, extras=[[{"x0": g[-1]}] for g in grids])
+    out = []
+    for p, (law, (w, rolls, rates, ws, shape, _), th, (rb,)) in enumerate(zip(laws, grids, ths, extra)):
+        e = law.equilibrium
+        ok = recovered(rb, w, spec)
+        size = shape[0] * shape[1]
+        cycle = float(np.max(np.abs(rb.states[1, -10:, 0] - w))) if rb.alive[1] else np.inf
+        res = RollPolicyRobustness(
+            float(law.v), float(e["forward_speed"]), w, float(e.get("spectral_radius", np.nan)), bool(ok[0]), cycle,
+            rolls.tolist(), rates.tolist(), ok[2:2 + size].reshape(shape).tolist(), ws.tolist(),
+            ok[2 + size:].tolist(), th["push_forward"], th["push_backward"], th["push_lateral"], th["noise"],
+            th["roll_noise"], (th["mass_lo"].value, th["mass_hi"].value), (th["leg_lo"].value, th["leg_hi"].value),
+            th["torque"])
+        if sim_check is not None and sim_check[p]:
+            res.sim_checks = sim_checks(law, w, {k: getattr(res, "push_" + k).value
+                                                 for k in ("forward", "backward", "lateral")}, spec, params)
+        out.append(res)
+    return out
 
 
 def evaluate_library(library, spec: RollRobustnessSpec = RollRobustnessSpec(), params: RollParams = P,
                      progress=None) -> list:
-    """[RollPolicyRobustness per policy, by ascending speed]; ``progress("dp", v)`` after each."""
-    out = []
-    for pol in library.policies:
-        out.append(evaluate_policy(pol, spec, params, any(abs(pol.v - v) < 1e-9 for v in spec.sim_check_v)))
-        if progress:
-            progress("dp", pol.v)
-    terrain_walks(library.policies, out, spec, params, progress)
-    return out
+    """[RollPolicyRobustness per policy (DP table), by ascending speed]."""
+    return evaluate_laws({"dp": list(library.policies)}, library.policies, spec, params, progress)["dp"]
+
+
+def evaluate_laws(laws: dict, tables, spec: RollRobustnessSpec = RollRobustnessSpec(), params: RollParams = P,
+                  progress=None) -> dict:
+    """{controller: [RollPolicyRobustness per law]} of ``laws`` {controller: [law per policy of ``tables``]}.
+
+    Every law of every controller in the same batched rollouts
+    (:func:`evaluate_rows`), then the terrain walks on the 1 ms simulator;
+    ``progress(stage, v)`` at the start of each stage (``v`` None: all laws).
+    """
+    kinds, tables = list(laws), list(tables)
+    flat = [law for k in kinds for law in laws[k]]
+    if progress:
+        progress("basin and thresholds", None)
+    out = evaluate_rows(flat, tables * len(kinds), spec, params,
+                        [any(abs(law.v - v) < 1e-9 for v in spec.sim_check_v) for law in flat])
+    terrain_walks(flat, out, spec, params, progress)
+    return split_by_controller(out, kinds, len(tables))
 
 
 # --- seeded terrain (the 1 ms simulator) -----------------------------------------
@@ -449,9 +500,17 @@ def findings(results: list, spec: RollRobustnessSpec) -> list:
     return out
 
 
-def format_report(results: list, spec: RollRobustnessSpec, seconds: float, command: str,
+def format_report(results, spec: RollRobustnessSpec, seconds: float, command: str,
                   stem: str = "robustness_roll") -> str:
-    """The markdown report: intro, findings, protocol, one table per metric, the simulator cross-check."""
+    """The markdown report: intro, findings, protocol, one table per metric, the simulator cross-check.
+
+    ``results``: :func:`evaluate_laws`' {controller: rows} (a list: the DP
+    tables' rows).  Where it compares controllers (any but the DP tables
+    alone): a summary of one row per controller after the intro, then each
+    controller's findings and sections.
+    """
+    by_kind = by_controller(results)
+    compared = list(by_kind) != ["dp"]
     rep = Report()
     rep.add(f"# Robustness of the 3D walker with roll\n\n{rep.generated(command, seconds)} (2-core "
             "machine); deterministic: rerunning gives the same numbers "
@@ -461,7 +520,28 @@ def format_report(results: list, spec: RollRobustnessSpec, seconds: float, comma
             f"each of the last {spec.settle} TOPs, within {spec.tol_pitch_rate} rad/s of w*, {spec.tol_roll} rad of "
             f"upright and {spec.tol_roll_rate} rad/s of zero roll rate. Terrain is not covered by these step-map "
             "metrics (the step map is flat ground): it has its own section, on the 1 ms simulator.\n")
-    rep.findings(findings(results, spec))
+    if compared:
+        rep.add(rep.controllers_text(by_kind) + " A section's rows are the policies under its controller.", "")
+        rep.summary(by_kind, [
+            ("basin fraction mean / min", "---|", lambda rs: f"{np.mean([r.basin_fraction for r in rs]):.2f} / "
+                                                             f"{min(r.basin_fraction for r in rs):.2f}"),
+            ("x* recovered", "---:|", lambda rs: f"{sum(r.at_equilibrium for r in rs)}/{len(rs)}"),
+            *((f"push {d} min (N s)", "---:|", lambda rs, d=d: _least(rs, "push_" + d))
+              for d in ("forward", "backward", "lateral")),
+            ("pitch-rate noise min (rad/s)", "---:|", lambda rs: _least(rs, "noise")),
+            ("roll noise min (rad)", "---:|", lambda rs: _least(rs, "roll_noise", ".4f")),
+            ("mass x (intersection)", "---|",
+             lambda rs: _inward(max(r.mass[0] for r in rs), min(r.mass[1] for r in rs), 3)),
+            ("leg length x (intersection)", "---|",
+             lambda rs: _inward(max(r.leg_length[0] for r in rs), min(r.leg_length[1] for r in rs), 3)),
+            ("torque limit x (max)", "---:|", lambda rs: f"{max(r.torque_limit.value for r in rs):.3f}"),
+            *([("terrain walked min (mm)", "---:|", lambda rs: f"{min(r.terrain_walk.walked for r in rs) * 1000:g}")]
+              if all(r.terrain_walk is not None for rs in by_kind.values() for r in rs) else [])],
+            "Over all speeds: the least of each threshold over the policies (`>=`: the end of its scan), the "
+            "intersection of the mismatch ranges, the largest torque-limit scale needed; each controller's "
+            "findings and sections below.")
+    else:
+        rep.findings(findings(by_kind["dp"], spec))
     rep.add(f"## Protocol\n\n* Thresholds: {spec.scan} points over the range, then {spec.refine} over the first "
             "failing interval; the value is the largest with everything below it passing, `>=` where nothing "
             f"failed. Resolution: push {spec.resolution(spec.push_max):.4f} N s, lateral "
@@ -476,9 +556,28 @@ def format_report(results: list, spec: RollRobustnessSpec, seconds: float, comma
             "keeps its tables, commands saturate at the scaled torque limit; walked = no fall and the mean pitch "
             f"rate of the last 10 TOPs within {spec.speed_band:.0%} of w*. Scan ranges: mass x{spec.mass_range}, "
             f"leg length x{spec.leg_range}, torque limit x(0, 1]; an end of a range means nothing failed to it.\n")
+    for kind, results in by_kind.items():
+        _controller_sections(rep, kind, compared, results, spec, stem)
+    return rep.text(strip=True)
 
-    def table(title, cols, cells, note=""):
-        rep.add(f"## {title}", "", *((note, "") if note else ()))
+
+def _least(rows, attr, fmt=".3f") -> str:
+    """The least threshold ``attr`` over ``rows`` (``>=`` where it is the end of its scan: nothing failed)."""
+    t = min((getattr(r, attr) for r in rows), key=lambda t: t.value)
+    return f"{'>= ' if t.fail is None else ''}{t.value:{fmt}}"
+
+
+def _controller_sections(rep: Report, kind: str, compared: bool, results: list, spec: RollRobustnessSpec, stem: str):
+    """One controller's sections: (its findings where controllers are compared), one table per metric,
+    terrain, the simulator cross-check."""
+    def title(t):
+        return Report.controller_title(t, kind, compared)
+
+    if compared:
+        rep.findings(findings(results, spec), title("Findings"))
+
+    def table(heading, cols, cells, note=""):
+        rep.add(f"## {heading}", "", *((note, "") if note else ()))
         rep.policy_table(results, ["w* (rad/s)", *cols], lambda i, r: [f"{r.x_star:.3f}", *cells(r)],
                          "---:|" + "---|" * len(cols))
 
@@ -487,42 +586,53 @@ def format_report(results: list, spec: RollRobustnessSpec, seconds: float, comma
         return (f"{sum(r.basin_pitch_mask)}/{len(r.basin_pitch_rates)}: "
                 + (", ".join(f"{a:.1f}-{b:.1f}" for a, b in runs) or "none"))
 
-    table("Basin of attraction", ["return map \\|eig\\|", "x* recovered", "cycle from x* + 0.01 (rad/s)",
-                                  "roll x roll-rate basin", "pitch-rate basin (zero roll; rad/s)"],
+    table(title("Basin of attraction"), [("DP tables' " if compared else "") + "return map \\|eig\\|", "x* recovered",
+                                         "cycle from x* + 0.01 (rad/s)", "roll x roll-rate basin",
+                                         "pitch-rate basin (zero roll; rad/s)"],
           lambda r: [f"{r.spectral_radius:.3f}", "yes" if r.at_equilibrium else "**no**", f"{r.cycle:.3f}",
                      f"{int(np.sum(r.basin_map))}/{np.size(r.basin_map)} ({r.basin_fraction:.0%})", pitch_basin(r)],
           f"![basin](figures/{stem}_basin.png)")
-    table("Largest push recovered (N s; how the first larger one fails)",
+    table(title("Largest push recovered (N s; how the first larger one fails)"),
           ["forward", "backward", "lateral (+y)", "lift-off bound 3 - w*"],
           lambda r: [r.push_forward.cell(), r.push_backward.cell(), r.push_lateral.cell(), f"{P.max_pitch_rate - r.x_star:.3f}"],
           f"![push](figures/{stem}_push.png)")
-    table("TOP noise tolerated (std; how the first larger one fails)", ["pitch rate (rad/s)", "roll (rad)"],
+    table(title("TOP noise tolerated (std; how the first larger one fails)"), ["pitch rate (rad/s)", "roll (rad)"],
           lambda r: [r.noise.cell(), r.roll_noise.cell(".4f")])
-    table("Model mismatch tolerated (simulated / nominal)", ["mass", "leg length", "torque limit"],
+    table(title("Model mismatch tolerated (simulated / nominal)"), ["mass", "leg length", "torque limit"],
           lambda r: [_inward(*r.mass, 3), _inward(*r.leg_length, 3),
                      f">= {r.torque_limit.value:.3f}"])
-    rep.terrain(results, "Seeded random terrain (1 ms simulator)")
+    rep.terrain(results, title("Seeded random terrain (1 ms simulator)"))
     vs = ", ".join(sorted({f"{r.v:g}" for r in results if r.sim_checks}, key=float))
-    rep.cross_check([(f"v={r.v:g}", c) for r in results for c in r.sim_checks], lambda agree, n: (
+    rep.cross_check([(f"{kind} v={r.v:g}" if compared else f"v={r.v:g}", c) for r in results for c in r.sim_checks],
+                    lambda agree, n: (
         f"Each push threshold of v = {vs} at 0.97x and 1.03x, re-run on "
         "`RollSimulator` (`schedule_push(impulse, at_phase=0.0, lateral=...)`, commands through "
         "`saturate_action`): the outcome (recovered or not) agrees with the step-map loop in "
-        f"**{agree} of {n}** runs."), gap=True)
-    return rep.text(strip=True)
+        f"**{agree} of {n}** runs."), gap=True, title=title("Cross-check on the 1 ms simulator"))
 
 
-def write_figures(results: list, spec: RollRobustnessSpec, out_dir, stem: str = "robustness_roll") -> list:
-    """``<stem>_push.png`` (thresholds vs speed) and ``<stem>_basin.png`` in ``out_dir``."""
+def write_figures(results, spec: RollRobustnessSpec, out_dir, stem: str = "robustness_roll") -> list:
+    """``<stem>_push.png`` (thresholds vs speed) and ``<stem>_basin.png`` in ``out_dir`` (results: as
+    :func:`format_report`'s; controllers compared: their lines in one push figure, a basin panel per law)."""
+    by_kind = by_controller(results)
+    compared = list(by_kind) != ["dp"]
     figs = Figures(out_dir)
-    s = [r.forward_speed for r in results]
+    first = next(iter(by_kind.values()))
+    s = [r.forward_speed for r in first]
+    series = []
+    for kind, rows in by_kind.items():
+        name, color = (f"{kind} ", COLORS.get(kind, "k")) if compared else ("", None)
+        series += [([r.forward_speed for r in rows], [getattr(r, "push_" + attr).value for r in rows], style,
+                    name + attr, color) for attr, style in (("forward", "o-"), ("backward", "s-"), ("lateral", "^-"))]
     figs.lines(f"{stem}_push.png", "largest push recovered (N s)",
                f"Pushes on the hip at the TOP instant, recovered within {spec.steps} steps",
-               [(s, [getattr(r, "push_" + attr).value for r in results], style, attr, None)
-                for attr, style in (("forward", "o-"), ("backward", "s-"), ("lateral", "^-"))]
-               + [(s, [P.max_pitch_rate - r.x_star for r in results], "k:", "lift-off bound 3 - w* (forward)", None)],
-               extra=lambda ax: ax.plot(s, [r.x_star for r in results], "k--", lw=0.8,
+               series + [(s, [P.max_pitch_rate - r.x_star for r in first], "k:", "lift-off bound 3 - w* (forward)",
+                          None)],
+               extra=lambda ax: ax.plot(s, [r.x_star for r in first], "k--", lw=0.8,
                                         label="w* (a backward push this big stops the walker)"))
 
+    titles = [f"{kind + ' ' if compared else ''}v = {r.v:g}" for kind, rows in by_kind.items() for r in rows]
+    results = [r for rows in by_kind.values() for r in rows]
     cols = min(len(results), 5)
     rows = -(-len(results) // cols)
     fig = figs.plt.figure(figsize=(2.6 * cols, 2.5 * rows + 3.0))
@@ -531,17 +641,19 @@ def write_figures(results: list, spec: RollRobustnessSpec, out_dir, stem: str = 
         ax = fig.add_subplot(gs[k // cols, k % cols])
         ax.imshow(np.array(r.basin_map, dtype=float).T, origin="lower", cmap="Greens", vmin=0, vmax=1, aspect="auto",
                   extent=[r.basin_rolls[0], r.basin_rolls[-1], r.basin_roll_rates[0], r.basin_roll_rates[-1]])
-        ax.set_title(f"v = {r.v:g}: {r.basin_fraction:.0%}", fontsize=8)
+        ax.set_title(f"{titles[k]}: {r.basin_fraction:.0%}", fontsize=8)
         ax.tick_params(labelsize=6)
         ax.set_xlabel("roll (rad)" if k // cols == rows - 1 else "", fontsize=7)
         ax.set_ylabel("roll rate (rad/s)" if k % cols == 0 else "", fontsize=7)
     ax = fig.add_subplot(gs[rows, :])
     half = 0.5 * P.max_pitch_rate / max(spec.basin_pitch_rates - 1, 1)
-    for r in results:
+    owners = [j for j, rows in enumerate(by_kind.values()) for _ in rows]
+    for r, j in zip(results, owners):
+        y = r.forward_speed + 0.03 * j          # controllers compared: side by side
         for w in np.array(r.basin_pitch_rates)[np.array(r.basin_pitch_mask, dtype=bool)]:
-            ax.plot([max(w - half, 0), min(w + half, P.max_pitch_rate)], [r.forward_speed] * 2, "g-", lw=4,
-                    solid_capstyle="butt")
-        ax.plot(r.x_star, r.forward_speed, "k|", ms=9)
+            ax.plot([max(w - half, 0), min(w + half, P.max_pitch_rate)], [y] * 2, "-", lw=4, solid_capstyle="butt",
+                    color=COLORS.get(list(by_kind)[j], "k") if compared else "g")
+        ax.plot(r.x_star, y, "k|", ms=9)
     ax.set(xlim=(0, P.max_pitch_rate), xlabel="initial TOP pitch rate at zero roll (rad/s); |: w*",
            ylabel="speed (m/s)")
     fig.suptitle(f"Basin of attraction: green = recovered within {spec.steps} steps", fontsize=10)

@@ -1,7 +1,11 @@
 """Robustness of the walker with a torso (paper Section V): pure metrics and the report.
 
 The torso walker's metrics on the robustness scaffold (:mod:`.core`), as
-:mod:`.planar` for the planar walker's control laws.  TOP state ``x = (omega, psi)`` (pitch rate rad/s,
+:mod:`.planar` for the planar walker's control laws, for each controller type
+asked for (the DP tables by default; ``gain_scheduled`` and ``lqr``: the
+linear laws fitted on this walker's own return map,
+:func:`.core.controller_laws`), every law of every type in the same
+vectorised loops (:func:`evaluate_laws`).  TOP state ``x = (omega, psi)`` (pitch rate rad/s,
 torso angle rad), torso rate ``nu`` at TOP; the closed loop is
 
     a_k = law(omega_k + noise_k, psi_k),   (omega, psi, nu)_{k+1} = step_map((omega, psi, nu)_k, a_k)
@@ -94,11 +98,13 @@ import numpy as np
 from walker_sim import perturbations as pert
 from walker_sim.models import torso
 from walker_sim.models.torso import TorsoParams
-from .core import Figures, PolicyResult, Report, SpecBase, closed_loop, dash as _r, ge as _ge, \
-    holds_speed, inward as _inward, run_on_simulator, run_parts, scan_thresholds, terrain_walk, unit_noise
+from .core import Figures, PolicyResult, Report, SpecBase, by_controller, closed_loop, dash as _r, ge as _ge, \
+    holds_speed, inward as _inward, lookup_rows, run_on_simulator, run_parts, scan_thresholds, split_by_controller, \
+    terrain_walk, unit_noise
 
 P = TorsoParams()
-CONTROLLERS = ("dp",)
+CONTROLLERS = ("dp",)      # compared by default: the DP tables (``--controllers`` adds the linear laws)
+COLORS = {"dp": "C0", "gain_scheduled": "C1", "lqr": "C2"}
 REPORT_STEM = "robustness_{policy_dir}"    # torso, torso_vertical
 
 
@@ -143,6 +149,7 @@ class TorsoRobustness(PolicyResult):
     basin_count: int
     basin_mask: np.ndarray = field(repr=False)   # (basin_rates, basin_torso) bool
     basin_torso_axis: tuple = ()     # (lo, hi) rad of the basin grid
+    at_equilibrium: bool = True      # the loop from x* itself converges (stays at x*)
     push_forward: float = math.nan   # N s
     push_backward: float = math.nan
     push_forward_fails_by: str = ""  # what the first failing push does ("reason, step k")
@@ -175,14 +182,10 @@ class Rollout(NamedTuple):
 
 
 def actions(policies, owner, omega, psi, torque_limit=None, params: TorsoParams = P):
-    """(phi, tau, psid) of ``policies[owner[i]]`` at (omega[i], psi[i]), clipped; tau saturated at the limit."""
-    owner = np.asarray(owner)
-    omega, psi = np.asarray(omega, dtype=float), np.asarray(psi, dtype=float)
-    out = np.empty((3, owner.size))
-    for k in np.unique(owner):
-        m = owner == k
-        a = policies[k].lookup(np.stack([omega[m], psi[m]], axis=-1))
-        out[:, m] = a["step_angle"], a["ankle_torque"], a["torso_target"]
+    """(phi, tau, psid) of ``policies[owner[i]]`` (tables or laws) at (omega[i], psi[i]), clipped; tau saturated."""
+    a = lookup_rows(policies, owner, np.stack([np.asarray(omega, dtype=float).reshape(-1),
+                                               np.asarray(psi, dtype=float).reshape(-1)], axis=-1))
+    out = np.stack([a["step_angle"], a["ankle_torque"], a["torso_target"]])
     lim = params.max_ankle_torque if torque_limit is None else torque_limit
     return (np.clip(out[0], 1e-9, params.max_step_angle - 1e-9), np.clip(out[1], -lim, lim),
             np.clip(out[2], -params.max_torso_angle, params.max_torso_angle))
@@ -364,7 +367,7 @@ def _fails_by(r: Rollout, xs, spec) -> list:
 
 
 def _basin_and_thresholds(pols, xs, grids, spec, params):
-    """Basin masks (n, G) and, per threshold metric, (value, first failing value, fails-by, next TOP rates).
+    """(basin masks (n, G), x* converged (n,)) and, per threshold metric, (value, first failing value, fails-by, next TOP rates).
 
     Next TOP rates: per policy, the first TOP rate after the limit value and
     after the first failing one (read for the pushes: the rate the controller
@@ -378,12 +381,13 @@ def _basin_and_thresholds(pols, xs, grids, spec, params):
     basin = []
 
     def run(values):
-        parts = {} if basin else {"basin": {"owner": np.repeat(np.arange(n), G), "x0": np.concatenate(grids)}}
+        parts = {} if basin else {"basin": {"owner": np.repeat(np.arange(n), G), "x0": np.concatenate(grids)},
+                                  "x*": {"owner": np.arange(n), "x0": xs}}
         parts.update({k: _experiment(k, v, xs, spec, params) for k, v in values.items()})
         res = _run_batch(pols, parts, spec, params)
         if not basin:
-            r = res.pop("basin")
-            basin.append(converged(r, xs[r.owner], spec).reshape(n, G))
+            r, eq = res.pop("basin"), res.pop("x*")
+            basin.append((converged(r, xs[r.owner], spec).reshape(n, G), converged(eq, xs, spec)))
         out = {}
         for k, r in res.items():
             owner = r.owner
@@ -426,18 +430,28 @@ def _mismatch_range(pols, xs, key, rng, spec, params) -> list:
 
 def evaluate_library(library, spec: TorsoRobustnessSpec = TorsoRobustnessSpec(), params: TorsoParams = P,
                      progress=None) -> list:
-    """Metrics of every policy of ``library`` (a PolicyLibrary or a list of policies), in its order.
-
-    ``progress(kind, v)`` is called at the start of each stage; the stages
-    cover all policies at once (``v`` None) except the simulator check.
-    """
+    """Metrics of every policy (DP table) of ``library`` (a PolicyLibrary or a list of policies), in its order."""
     pols = list(getattr(library, "policies", library))
+    return evaluate_laws({"dp": pols}, pols, spec, params, progress)["dp"]
+
+
+def evaluate_laws(laws: dict, tables, spec: TorsoRobustnessSpec = TorsoRobustnessSpec(), params: TorsoParams = P,
+                  progress=None) -> dict:
+    """{controller: [TorsoRobustness per law]} of ``laws`` {controller: [law per policy of ``tables``]}.
+
+    Every law of every controller runs in the same vectorised loops (the
+    basin grid of each from its policy table's torso axis).  ``progress(kind,
+    v)`` is called at the start of each stage; the stages cover all laws at
+    once (``v`` None) except the simulator check and the terrain.
+    """
+    kinds, tables = list(laws), list(tables)
+    pols = [law for k in kinds for law in laws[k]]
     note = progress or (lambda kind, v: None)
     note("equilibria", None)
     xs, _ = loop_equilibria(pols, params)
     note("basin and thresholds", None)
-    grids = [basin_grid(p, spec, params) for p in pols]
-    basin, thr = _basin_and_thresholds(pols, xs, grids, spec, params)
+    grids = [basin_grid(p, spec, params) for p in tables] * len(kinds)
+    (basin, at_eq), thr = _basin_and_thresholds(pols, xs, grids, spec, params)
     note("mass", None)
     mass = _mismatch_range(pols, xs, "mass_scale", spec.mass_range, spec, params)
     note("leg_length", None)
@@ -450,7 +464,7 @@ def evaluate_library(library, spec: TorsoRobustnessSpec = TorsoRobustnessSpec(),
             x_star_dp=(float(e["top_pitch_rate"]), float(e["top_torso_state"])),
             basin_fraction=float(basin[p].mean()), basin_count=int(basin[p].sum()),
             basin_mask=basin[p].reshape(spec.basin_rates, spec.basin_torso),
-            basin_torso_axis=(float(grids[p][0, 1]), float(grids[p][-1, 1])),
+            basin_torso_axis=(float(grids[p][0, 1]), float(grids[p][-1, 1])), at_equilibrium=bool(at_eq[p]),
             push_forward=float(thr["push_forward"][0][p]), push_backward=float(thr["push_backward"][0][p]),
             push_forward_fails_by=thr["push_forward"][2][p], push_backward_fails_by=thr["push_backward"][2][p],
             push_forward_fail=float(thr["push_forward"][1][p]), push_backward_fail=float(thr["push_backward"][1][p]),
@@ -462,7 +476,7 @@ def evaluate_library(library, spec: TorsoRobustnessSpec = TorsoRobustnessSpec(),
             res.sim_checks = sim_checks(pol, res, spec, params)
         out.append(res)
     terrain_walks(pols, xs, out, spec, params, note)
-    return out
+    return split_by_controller(out, kinds, len(tables))
 
 
 # --- seeded terrain (the 1 ms simulator) -----------------------------------------
@@ -676,9 +690,15 @@ def _kick_text(results: list, spec: TorsoRobustnessSpec, params: TorsoParams = P
     return text + ": it is not exceeded at any speed."
 
 
-def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, command: str,
+def format_report(results, spec: TorsoRobustnessSpec, seconds: float, command: str,
                   figure_prefix: str = "robustness_torso") -> str:
-    """Markdown report of :func:`evaluate_library`'s results."""
+    """Markdown report of :func:`evaluate_laws`' results {controller: rows} (a list: the DP tables' rows).
+
+    Where it compares controllers (any but the DP tables alone): a summary of
+    one row per controller, then each controller's sections.
+    """
+    by_kind = by_controller(results)
+    compared = list(by_kind) != ["dp"]
     rep = Report()
     add = rep.add
     at_top = spec.push_phase == 0.0
@@ -702,15 +722,49 @@ def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, comm
         f"then a finer scan of the first failing interval ({spec.scan} then {spec.refine} points). Terrain is not "
         "covered by these step-map metrics (the step map is flat ground): it has its own section, on the 1 ms "
         "simulator.", "")
+    if compared:
+        add(rep.controllers_text(by_kind) + " Each row of a section is one policy (one speed) under that "
+            "section's controller, from the fixed point x* of its own loop.", "")
     add(f"Protocol: `{spec.to_dict()}`", "")
-    rep.section("Basin of attraction", f"Grid: {spec.basin_rates} pitch rates over [0, 3] rad/s x {spec.basin_torso} "
+    if compared:
+        rep.summary(by_kind, [
+            ("basin fraction mean / min", "---|", lambda rs: f"{np.mean([r.basin_fraction for r in rs]):.2f} / "
+                                                             f"{min(r.basin_fraction for r in rs):.2f}"),
+            ("x* converges", "---:|", lambda rs: f"{sum(r.at_equilibrium for r in rs)}/{len(rs)}"),
+            ("push fwd min (N s)", "---:|", lambda rs: _ge(min(r.push_forward for r in rs), spec.push_max)),
+            ("push back min (N s)", "---:|", lambda rs: _ge(min(r.push_backward for r in rs), spec.push_max)),
+            ("noise sigma min (rad/s)", "---:|", lambda rs: _ge(min(r.noise for r in rs), spec.noise_max)),
+            ("mass x (intersection)", "---|",
+             lambda rs: _inward(max(r.mass[0] for r in rs), min(r.mass[1] for r in rs))),
+            ("leg length x (intersection)", "---|",
+             lambda rs: _inward(max(r.leg_length[0] for r in rs), min(r.leg_length[1] for r in rs))),
+            ("torque limit x (max)", "---:|", lambda rs: f"{max(r.torque_limit for r in rs):.3f}"),
+            *([("terrain walked min (mm)", "---:|", lambda rs: f"{min(r.terrain_walk.walked for r in rs) * 1000:g}")]
+              if all(r.terrain_walk is not None for rs in by_kind.values() for r in rs) else [])],
+            "Over all speeds: the least of each metric over the policies (the intersection of the mismatch "
+            "ranges, the largest torque-limit scale needed); each controller's sections below.")
+    for kind, results in by_kind.items():
+        _controller_sections(rep, kind, compared, results, spec, figure_prefix)
+    return rep.text()
+
+
+def _controller_sections(rep: Report, kind: str, compared: bool, results: list, spec: TorsoRobustnessSpec,
+                         figure_prefix: str):
+    """The sections of one controller's rows: basin, pushes, noise and mismatch, terrain, findings, cross-check."""
+    add = rep.add
+    at_top = spec.push_phase == 0.0
+
+    def title(t):
+        return Report.controller_title(t, kind, compared)
+
+    rep.section(title("Basin of attraction"), f"Grid: {spec.basin_rates} pitch rates over [0, 3] rad/s x {spec.basin_torso} "
                 f"torso angles over the table's axis, torso at rest. ![basin](figures/{figure_prefix}_basin.png)")
     rep.policy_table(results, ["x* rate (rad/s)", "x* torso (rad)", "x* torso rate (rad/s)", "DP x* rate (rad/s)",
                                "basin fraction", "converging / grid"],
                      lambda i, r: [f"{r.x_star[0]:.4f}", f"{r.x_star[1]:.4f}", f"{r.x_star[2]:.4f}",
                                    f"{r.x_star_dp[0]:.4f}", f"{r.basin_fraction:.2f}",
                                    f"{r.basin_count} / {r.basin_mask.size}"], "---:|" * 6)
-    rep.section("Largest push recovered")
+    rep.section(title("Largest push recovered"))
     where = "at the TOP instant" if at_top else f"at phase {spec.push_phase:g} of the first step"
     add(f"Push {where}. *Fails by*: what the first failing push does (fall reason and step, step 0 being the "
         "pushed step itself, or `not_recovered`). *Next TOP*: the first TOP pitch rate after the limit push / "
@@ -736,7 +790,7 @@ def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, comm
                                "next TOP (rad/s)",
                                "lift-off / reversing push (N s)" if at_top else "rate after fwd push (rad/s)"],
                      push_cells, "---:|---|---:|---:|---|---:|---:|")
-    rep.section("TOP noise and model mismatch tolerated")
+    rep.section(title("TOP noise and model mismatch tolerated"))
     add(f"Noise: largest sigma (rad/s) walked on {spec.seeds} seeds (`>=`: end of the scan, {spec.noise_max}). "
         f"Mismatch: scale ranges walked without a fall holding the speed within {spec.speed_band:.0%}, on a "
         f"geometric grid of {spec.mismatch_points} point(s) from 1 to each end of mass {spec.mass_range} and leg "
@@ -745,44 +799,52 @@ def format_report(results: list, spec: TorsoRobustnessSpec, seconds: float, comm
     rep.policy_table(results, ["noise sigma (rad/s)", "mass x", "leg length x", "torque limit x"],
                      lambda i, r: [_ge(r.noise, spec.noise_max), _inward(*r.mass), _inward(*r.leg_length),
                                    f"{r.torque_limit:.3f}"], "---:|" * 4)
-    rep.terrain(results, "Seeded random terrain (1 ms simulator)")
-    rep.findings(findings(results, spec))
-    checks = [(f"v={r.v:g}", c) for r in results for c in r.sim_checks]
+    rep.terrain(results, title("Seeded random terrain (1 ms simulator)"))
+    rep.findings(findings(results, spec), title("Findings"))
+    checks = [(f"{kind} v={r.v:g}" if compared else f"v={r.v:g}", c) for r in results for c in r.sim_checks]
     rep.cross_check(checks, lambda agree, n: (
         f"Each push threshold and the first failing push of its fine scan re-run with every step on "
         f"`TorsoSimulator` (`schedule_push(J, at_phase={spec.push_phase:g})`, "
         f"v in {sorted({r.v for r in results if r.sim_checks})}): the outcome (recovered or not) agrees with the "
         "metric's loop " + ("(the step map) " if at_top else "(pushed step on the simulator, then the step map) ")
-        + f"in **{agree} of {n}** runs."))
-    return rep.text()
+        + f"in **{agree} of {n}** runs."), title=title("Cross-check on the 1 ms simulator"))
 
 
-def write_figures(results: list, spec: TorsoRobustnessSpec, out_dir, prefix: str = "robustness_torso") -> list:
-    """``<prefix>_push.png`` and ``<prefix>_basin.png`` in ``out_dir``."""
+def write_figures(results, spec: TorsoRobustnessSpec, out_dir, prefix: str = "robustness_torso") -> list:
+    """``<prefix>_push.png`` and ``<prefix>_basin.png`` in ``out_dir`` (results: as :func:`format_report`'s)."""
+    by_kind = by_controller(results)
+    compared = list(by_kind) != ["dp"]
     figs = Figures(out_dir)
-    s = [r.forward_speed for r in results]
+    first = next(iter(by_kind.values()))
+    s = [r.forward_speed for r in first]
     bounds = []
     if spec.push_phase == 0.0:
-        bounds = [(s, [push_bounds(r)[0] for r in results], "k:", "lift-off push (TOP rate 3 rad/s)", None),
-                  (s, [push_bounds(r)[1] for r in results], "k-.", "reversing push (TOP rate 0)", None)]
+        bounds = [(s, [push_bounds(r)[0] for r in first], "k:", "lift-off push (TOP rate 3 rad/s)", None),
+                  (s, [push_bounds(r)[1] for r in first], "k-.", "reversing push (TOP rate 0)", None)]
+    series = []
+    for kind, rows in by_kind.items():
+        name, color = (f"{kind} ", COLORS.get(kind, "k")) if compared else ("", None)
+        series += [([r.forward_speed for r in rows], [r.push_forward for r in rows], "o-", f"{name}forward recovered",
+                    color),
+                   ([r.forward_speed for r in rows], [r.push_backward for r in rows], "s--",
+                    f"{name}backward recovered", color)]
     figs.lines(f"{prefix}_push.png", "push on the hip at TOP (N s)" if spec.push_phase == 0.0 else
                f"push on the hip at phase {spec.push_phase:g} of a step (N s)",
-               f"Largest push recovered within {spec.steps} steps (torso walker)",
-               [(s, [r.push_forward for r in results], "o-", "forward recovered", None),
-                (s, [r.push_backward for r in results], "s--", "backward recovered", None)] + bounds)
-    cols = min(6, len(results))
-    rows = -(-len(results) // cols)
+               f"Largest push recovered within {spec.steps} steps (torso walker)", series + bounds)
+    panels = [(kind, r) for kind, rows in by_kind.items() for r in rows]
+    cols = min(6, len(panels))
+    rows = -(-len(panels) // cols)
     fig, axes = figs.plt.subplots(rows, cols, figsize=(2.2 * cols, 2.2 * rows + 0.6), squeeze=False, sharex=True,
                                   sharey=True)
-    for a in axes.ravel()[len(results):]:
+    for a in axes.ravel()[len(panels):]:
         a.axis("off")
-    for a, r in zip(axes.ravel(), results):
+    for a, (kind, r) in zip(axes.ravel(), panels):
         lo, hi = r.basin_torso_axis
         dw, ds = 1.5 / (spec.basin_rates - 1), 0.5 * (hi - lo) / (spec.basin_torso - 1)   # half cells
         a.imshow(r.basin_mask.T, origin="lower", aspect="auto", cmap="Blues", vmin=0, vmax=1.4,
                  extent=(-dw, 3 + dw, lo - ds, hi + ds))
         a.plot(r.x_star[0], r.x_star[1], "r+", ms=8)
-        a.set_title(f"v = {r.v:g}: {r.basin_fraction:.1%}", fontsize=8)
+        a.set_title(f"{kind + ' ' if compared else ''}v = {r.v:g}: {r.basin_fraction:.1%}", fontsize=8)
     for a in axes[-1]:
         a.set_xlabel("TOP rate (rad/s)", fontsize=8)
     for a in axes[:, 0]:
