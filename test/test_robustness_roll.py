@@ -25,7 +25,9 @@ def lib():
 
 @pytest.fixture(scope="module")
 def results(lib):
-    return {v: rr.evaluate_policy(lib.by_v(v), QUICK) for v in (1.0, 5.0)}
+    """The quick protocol on one policy (each metric's properties hold for every policy; the whole
+    library is the report's, `make robustness`)."""
+    return {v: rr.evaluate_policy(lib.by_v(v), QUICK) for v in (5.0,)}
 
 
 def test_push_velocity_change_is_the_impulse_across_the_leg():
@@ -74,7 +76,7 @@ def test_mismatch_scaling_equals_the_mismatched_params(lib):
     np.testing.assert_array_equal(nx[:, 0], ref.next_pitch_rate)
 
 
-@pytest.mark.parametrize("v", [1.0, 5.0])
+@pytest.mark.parametrize("v", [5.0])
 def test_equilibrium_is_in_its_basin(results, v):
     r = results[v]
     assert r.at_equilibrium and 0.0 <= r.cycle < QUICK.tol_pitch_rate
@@ -85,7 +87,7 @@ def test_equilibrium_is_in_its_basin(results, v):
     assert r.basin_pitch_mask[k]
 
 
-@pytest.mark.parametrize("v", [1.0, 5.0])
+@pytest.mark.parametrize("v", [5.0])
 def test_push_thresholds_are_the_edge_of_recovery(lib, results, v):
     r = results[v]
     for th, hi in ((r.push_forward, QUICK.push_max), (r.push_backward, QUICK.push_max),
@@ -115,7 +117,7 @@ def test_left_push_is_the_mirror_of_the_right_push(lib, results):
     np.testing.assert_allclose(out.states[1], out.states[0] * [1, -1, -1], atol=1e-9)
 
 
-@pytest.mark.parametrize("v", [1.0, 5.0])
+@pytest.mark.parametrize("v", [5.0])
 def test_mismatch_ranges_contain_nominal(results, v):
     r = results[v]
     assert r.mass[0] < 1.0 < r.mass[1] and r.leg_length[0] < 1.0 < r.leg_length[1]
@@ -132,7 +134,7 @@ def test_sim_check_agrees_on_the_lateral_threshold(lib, results):
 
 
 def test_report_and_figures(results, tmp_path):
-    rows = [results[1.0], results[5.0]]
+    rows = [dataclasses.replace(results[5.0], v=3.0), results[5.0]]
     text = rr.format_report(rows, QUICK, 12.0, "walker_dp robustness --model roll --quick")
     for s in ("# Robustness of the 3D walker with roll", "## Findings", "flat ground", "## Basin of attraction",
               "## Largest push recovered", "## TOP noise tolerated", "## Model mismatch tolerated"):

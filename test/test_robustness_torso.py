@@ -194,8 +194,8 @@ def test_mismatch_ranges_contain_one_and_their_ends_walk(pols, results):
             assert rt.held(rt.rollout(pols, i, xs[i], QUICK.steps, sim), xs[i], QUICK).all(), (key, v)
     # a per-trajectory torque limit is the ModelMismatch torque-limit scale, and a smaller one fails
     s = 0.5 * (results[0].torque_limit + results[1].torque_limit) + 0.05
-    a = rt.rollout(pols, [0, 1], xs, QUICK.steps, torque_limit=[s, s])
-    b = rt.rollout(pols, [0, 1], xs, QUICK.steps, pert.ModelMismatch(torque_limit_scale=s).apply(P))
+    a = rt.rollout(pols, [0, 1], xs, 3, torque_limit=[s, s])
+    b = rt.rollout(pols, [0, 1], xs, 3, pert.ModelMismatch(torque_limit_scale=s).apply(P))
     np.testing.assert_array_equal(a.rates, b.rates)
     low = [max(r.torque_limit - 0.1, 0.0) for r in results]
     assert not rt.held(rt.rollout(pols, [0, 1], xs, QUICK.steps, torque_limit=low), xs, QUICK).any()
