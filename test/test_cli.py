@@ -43,6 +43,11 @@ def test_stepmap_json():
     (("stepmap", "--state", "pitch_rate=1", "--action", "step_angle=0.5"), "missing action"),
     (("equilibria", "--model", "biped9000"), "not available"),
     (("simulate", "--schedule", "2.5,42"), "no policy with v = 42"),
+    (("stepmap", "--state", "pitch_rate=1", "--action", "step_angle=0.5", "ankle_torque=0", "--param", "legs=3"),
+     "unknown --param 'legs' for --model planar; its parameters: mass, leg_length"),
+    (("stepmap", "--state", "pitch_rate=1", "--action", "step_angle=0.5", "ankle_torque=0", "--param", "mass"),
+     "NAME=VALUE"),
+    (("equilibria", "--param", "mass=inf"), "--param mass must be a finite float"),
 ])
 def test_bad_input_exits_non_zero_with_a_message(args, message):
     p = run(*args, check=False)
@@ -60,6 +65,29 @@ def test_corrupt_policy_directory_exits_non_zero_naming_the_file(tmp_path):
     p = run("equilibria", "--policies", str(d), check=False)
     assert p.returncode == 1
     assert "v02.50.npz" in p.stderr and "re-run `walker_dp solve`" in p.stderr
+
+
+def test_param_sets_any_field_of_the_walkers_parameters(tmp_path):
+    """--param NAME=VALUE on stepmap, solve and equilibria: light legs give the paper's planar step, a
+    longer leg changes the step, a library solved with a parameter keeps it, equilibria recompute."""
+    state, action = ("--state", "pitch_rate=1.2"), ("--action", "step_angle=0.4", "ankle_torque=0.1")
+    flat = json.loads(run("stepmap", *state, *action, "--json").stdout)
+    light = json.loads(run("stepmap", "--model", "leg_mass", "--state", "pitch_rate=1.2", "swing_angle=0",
+                           "swing_rate=0", *action, "--param", "leg_mass=0.001", "--json").stdout)
+    assert light["next_state"]["pitch_rate"] == pytest.approx(flat["next_state"]["pitch_rate"], abs=1e-3)
+    assert light["step_time"] == pytest.approx(flat["step_time"], abs=1e-3)
+    mars = json.loads(run("stepmap", *state, *action, "--param", "gravity=3.71", "--json").stdout)
+    assert mars["next_state"]["pitch_rate"] > flat["next_state"]["pitch_rate"] + 0.01   # less lost to gravity
+    out = tmp_path / "pol"
+    run("solve", "--velocities", "1", "--states", "61", "--step-angle-step", "0.05", "--torque-step", "0.1",
+        "--param", "leg_length=1.5", "--out", str(out), "--quiet")
+    from walker_dp_controller.policy import PolicyLibrary
+    assert PolicyLibrary.load(out).policies[0].metadata["params"]["leg_length"] == 1.5
+    [stored] = json.loads(run("equilibria", "--policies", str(out), "--json").stdout)
+    [again] = json.loads(run("equilibria", "--policies", str(out), "--param", "leg_length=1.5", "--json").stdout)
+    [short] = json.loads(run("equilibria", "--policies", str(out), "--param", "leg_length=1.0", "--json").stdout)
+    assert again["top_pitch_rate"] == pytest.approx(stored["top_pitch_rate"], abs=1e-9)
+    assert abs(short["top_pitch_rate"] - stored["top_pitch_rate"]) > 0.01
 
 
 def test_solve_writes_a_loadable_library(tmp_path):

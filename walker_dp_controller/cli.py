@@ -21,6 +21,7 @@ subcommand dispatches to the walker's problem module
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import json
 import math
@@ -68,6 +69,38 @@ def _module(args):
     return module_of(args.model)
 
 
+def _params(args, mod):
+    """The walker's parameters with each ``--param NAME=VALUE`` applied, or None without any.
+
+    NAME is any field of the walker's parameters dataclass (``PlanarParams``,
+    ``TorsoParams``, ``RollParams``, ``LegMassParams``, ...); VALUE is read as
+    that field's type and must be finite.
+    """
+    if not getattr(args, "param", None):
+        return None
+    base = mod.problem(args.model).params
+    fields = [f.name for f in dataclasses.fields(base)]
+    changes = {}
+    for item in args.param:
+        name, sep, text = item.partition("=")
+        if not sep:
+            raise CliError(f"--param looks like NAME=VALUE, got {item!r}; {args.model} has: {', '.join(fields)}")
+        if name not in fields:
+            raise CliError(f"unknown --param {name!r} for --model {args.model}; its parameters: {', '.join(fields)}")
+        kind = type(getattr(base, name))
+        try:
+            value = kind(text) if kind in (int, float) else None
+        except ValueError:
+            value = None
+        if value is None or not math.isfinite(value):
+            raise CliError(f"--param {name} must be a finite {kind.__name__}, got {text!r}")
+        changes[name] = value
+    try:
+        return dataclasses.replace(base, **changes)
+    except (TypeError, ValueError) as e:
+        raise CliError(f"--param: {e}") from None
+
+
 def _analysis(args):
     name = _module(args).ANALYSIS
     if name is None:
@@ -89,6 +122,9 @@ def cmd_solve(args):
             kw["grid"] = mod.grid_from_args(args)
         except ValueError as e:
             raise CliError(str(e)) from None
+    params = _params(args, mod)
+    if params is not None:
+        kw["params"] = params
     opts = SolverOptions(discount=args.discount, method=args.method)
     problem = mod.problem(args.model, **kw)
     if args.vertical_out:
@@ -131,8 +167,13 @@ def cmd_solve_stand(args):
 
 def cmd_equilibria(args):
     mod = _module(args)
-    policies = load_library(args.model, args.policies).policies
-    rows = [mod.equilibrium_row(p) for p in sorted(policies, key=lambda p: p.v)]
+    policies = sorted(load_library(args.model, args.policies).policies, key=lambda p: p.v)
+    params = _params(args, mod)
+    if params is not None:      # each policy's closed-loop equilibrium on the walker with those parameters
+        problem = mod.problem(args.model, params=params)
+        policies = [dataclasses.replace(p, metadata=dict(p.metadata, equilibrium=problem.equilibrium(p)))
+                    for p in policies]
+    rows = [mod.equilibrium_row(p) for p in policies]
     print(json.dumps(rows, indent=2) if args.json else mod.format_equilibria(rows, args.model))
     return 0
 
@@ -141,12 +182,13 @@ def cmd_stepmap(args):
     mod = _module(args)
     st = _assignments(args.state, mod.STATE_NAMES, "state")
     ac = _assignments(args.action, mod.ACTION_NAMES, "action")
+    params = _params(args, mod)
     if hasattr(mod, "check_stepmap_input"):
         try:
-            mod.check_stepmap_input(st, ac)
+            mod.check_stepmap_input(st, ac, params)
         except ValueError as e:
             raise CliError(f"{e}; give values inside the model's ranges") from None
-    out = mod.stepmap_json(st, ac)
+    out = mod.stepmap_json(st, ac, params)
     print(json.dumps(out) if args.json else out)
     return 0
 
@@ -275,6 +317,11 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--torque-step", type=float, default=0.05,
                         help="ankle-torque resolution in N m over [-1, 1] (default 0.05)")
 
+    def param_arg(sp):
+        sp.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                        help="set a field of the walker's parameters (repeatable), e.g. --param leg_mass=0.05 "
+                             "or --param mass=1.2; the names are the model's parameters dataclass fields")
+
     def policies_arg(sp):
         sp.add_argument("--policies", help="policy directory (default: the shipped policies/<model>)")
 
@@ -287,7 +334,8 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--initial-pitch-rate", type=float, default=0.0,
                         help="TOP pitch rate at t = 0 in rad/s, [0, 3] (default 0: standing)")
 
-    s = command("solve", cmd_solve, "solve policies and write them with index.json", model_arg, grid_args)
+    s = command("solve", cmd_solve, "solve policies and write them with index.json", model_arg, grid_args,
+                param_arg)
     s.add_argument("--velocities", type=_floats, help="desired velocities v in m/s (default: the paper's 15)")
     s.add_argument("--discount", type=float, default=0.99, help="discount per step (default 0.99)")
     s.add_argument("--method", choices=("policy_iteration", "value_iteration"), default="policy_iteration")
@@ -304,10 +352,11 @@ def build_parser() -> argparse.ArgumentParser:
     ss.add_argument("--out", required=True, help="output directory (shipped: policies/planar_stand, "
                                                  "policies/torso_stand)")
 
-    e = command("equilibria", cmd_equilibria, "closed-loop equilibria of the policies", model_arg, policies_arg)
+    e = command("equilibria", cmd_equilibria, "closed-loop equilibria of the policies (with --param: "
+                "recomputed on the walker with those parameters)", model_arg, policies_arg, param_arg)
     e.add_argument("--json", action="store_true", help="print a JSON list")
 
-    m = command("stepmap", cmd_stepmap, "one TOP-to-TOP step of the model", model_arg)
+    m = command("stepmap", cmd_stepmap, "one TOP-to-TOP step of the model", model_arg, param_arg)
     m.add_argument("--state", nargs="+", default=[], metavar="NAME=VALUE",
                    help="pitch_rate=X (rad/s); --model roll adds roll=R (rad, |R| <= 0.25, + hip right "
                         "of the foot) roll_rate=RR (rad/s, |RR| <= 0.5)")
