@@ -48,7 +48,7 @@ policies: $(STAMP)
 	$(VENV)/bin/walker_dp solve-stand --model torso --out policies/torso_stand
 	nice -n 10 $(VENV)/bin/walker_dp solve --model roll --out policies/roll
 
-# the three robustness reports (about 2.5, 3.5 and 5 min on 2 cores)
+# the three robustness reports (about 2.5, 12 and 6.5 min on 2 cores)
 robustness: $(STAMP)
 	nice -n 10 $(VENV)/bin/walker_dp robustness --model planar --out docs/robustness.md
 	nice -n 10 $(VENV)/bin/walker_dp robustness --model torso --out docs/robustness_torso.md
