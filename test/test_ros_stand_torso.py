@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import re
 
+import pytest
+
 from ros_procs import joint, stamp_ns, status_values
 from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_proc  # noqa: F401
 from walker_dp_controller.paths import default_policy_dir
@@ -24,74 +26,53 @@ def _at_rest(s):
             and abs(float(s["stance_pitch_rate"])) < 0.02 and abs(float(s["torso_pitch"])) < 0.02)
 
 
-def test_torso_walker_stops_rests_and_walks_again_across_processes(ros, tmp_path):
+#: (sim parameters, TOPs walked before cmd_vel 0, s of standing checked, TOPs walking again, wait s)
+PACING = {
+    "lockstep": (("real_time_factor:=0.0", "lockstep_max_factor:=5.0", "command_timeout:=10.0"), 8, 2.0, 14, 30),
+    "real time": (("real_time_factor:=1.0",), 6, 1.0, 6, 10),
+}
+
+
+@pytest.mark.parametrize("pacing", list(PACING))
+def test_torso_walker_stops_rests_and_walks_again(ros, tmp_path, pacing):
+    """Lockstep, and paced at real_time_factor 1 (the stopping step answers its TOP like any command,
+    from the stopping table): cmd_vel 0 stops the walker at the next TOP, it rests within 5 s of sim
+    time with no TOPs, and a new speed walks again (in lockstep: settled on the new policy)."""
+    sim_params, walk, stand_s, again, wait = PACING[pacing]
     env, probe = ros(95)
     w = Walker(probe)
     first, target = TORSO.by_v(5.0), TORSO.by_v(1.0)
-    with sim_proc(env, tmp_path, "model:=torso", "real_time_factor:=0.0", "status_rate:=20.0",
-                  "lockstep_max_factor:=5.0", "command_timeout:=10.0") as sim:
+    with sim_proc(env, tmp_path, "model:=torso", "status_rate:=20.0", *sim_params) as sim:
         probe.wait_for(lambda: w.tops, 30, "TOP 0", [sim])
         with controller_proc(env, tmp_path, "model:=torso", "wait_for_subscribers:=1",
                              f"initial_speed:={first.equilibrium['forward_speed']!r}") as ctl:
             procs = [sim, ctl]
             probe.wait_for(lambda: w.cmd_vel.get_subscription_count() > 0, 30, "controller", procs)
-            probe.wait_for(lambda: len(w.tops) >= 8, 60, "8 TOPs at v = 5", procs)
+            probe.wait_for(lambda: len(w.tops) >= walk, 60, f"{walk} TOPs at v = 5", procs)
             w.send_speed(0.0)
-            w.wait_status(lambda s: s.get("state") == "balancing", "the standing law", procs, 30)
+            w.wait_status(lambda s: s.get("state") == "balancing", "the standing law", procs, wait)
             stop_top = w.tops[-1]                     # the TOP that got the stopping step
             n_tops = len(w.tops)
             stop_cmd = next(c for c in reversed(w.cmds) if stamp_ns(c) == stamp_ns(stop_top))
             assert "stand" in stop_cmd.name and joint(stop_cmd, "stand") == 1.0
-            st = w.wait_status(_at_rest, "at rest", procs, 30)
+            st = w.wait_status(_at_rest, "at rest", procs, wait)
             rest_t = float(st["sim_time"])
             assert rest_t - stamp_ns(stop_top) * 1e-9 <= 5.0      # rests within 5 s of sim time
-            w.wait_status(lambda s: float(s["sim_time"]) >= rest_t + 2.0, "2 s standing", procs, 30)
+            w.wait_status(lambda s: float(s["sim_time"]) >= rest_t + stand_s, f"{stand_s} s standing", procs, wait)
             standing = [status_values(m) for m in w.status]
-            standing = [s for s in standing if rest_t <= float(s["sim_time"]) <= rest_t + 2.0]
-            assert len(standing) > 30 and all(_at_rest(s) for s in standing)
+            standing = [s for s in standing if rest_t <= float(s["sim_time"]) <= rest_t + stand_s]
+            assert len(standing) >= 15 * stand_s and all(_at_rest(s) for s in standing)
             assert len(w.tops) == n_tops                          # no TOPs while standing
             w.send_speed(target.equilibrium["forward_speed"])
-            probe.wait_for(lambda: len(w.tops) >= n_tops + 14, 60, "14 TOPs walking again", procs)
-            assert settled_within(w.rates(), n_tops, target.equilibrium["top_pitch_rate"])
+            probe.wait_for(lambda: len(w.tops) >= n_tops + again, 60, f"{again} TOPs walking again", procs)
             st = w.last_status()
             assert st["fallen"] == "false" and st["state"] == "walking"
+            if pacing == "lockstep":
+                assert settled_within(w.rates(), n_tops, target.equilibrium["top_pitch_rate"])
+            else:
+                assert float(st["top_pitch_rate"]) > 0.2          # walking, not creeping
             assert sim.stop() == 0 and ctl.stop() == 0
     assert "standing law received: 41 x 41 x 11 x 9 table of 2 actions" in sim.output()
-
-
-def test_torso_walker_stops_in_real_time_rests_and_walks_again(ros, tmp_path):
-    """Paced at real_time_factor 1: the stopping step answers its TOP like any command (from the
-    stopping table), the walker rests within 5 s of sim time and walks again."""
-    env, probe = ros(95)
-    w = Walker(probe)
-    first, target = TORSO.by_v(5.0), TORSO.by_v(1.0)
-    with sim_proc(env, tmp_path, "model:=torso", "real_time_factor:=1.0", "status_rate:=20.0") as sim:
-        probe.wait_for(lambda: w.tops, 30, "TOP 0", [sim])
-        with controller_proc(env, tmp_path, "model:=torso", "wait_for_subscribers:=1",
-                             f"initial_speed:={first.equilibrium['forward_speed']!r}") as ctl:
-            procs = [sim, ctl]
-            probe.wait_for(lambda: w.cmd_vel.get_subscription_count() > 0, 30, "controller", procs)
-            probe.wait_for(lambda: len(w.tops) >= 6, 30, "6 TOPs at v = 5", procs)
-            w.send_speed(0.0)
-            w.wait_status(lambda s: s.get("state") == "balancing", "the standing law", procs, 10)
-            stop_top = w.tops[-1]                     # the TOP that got the stopping step
-            n_tops = len(w.tops)
-            stop_cmd = next(c for c in reversed(w.cmds) if stamp_ns(c) == stamp_ns(stop_top))
-            assert joint(stop_cmd, "stand") == 1.0
-            st = w.wait_status(_at_rest, "at rest", procs, 10)
-            rest_t = float(st["sim_time"])
-            assert rest_t - stamp_ns(stop_top) * 1e-9 <= 5.0      # rests within 5 s of sim time
-            w.wait_status(lambda s: float(s["sim_time"]) >= rest_t + 1.0, "1 s standing", procs, 10)
-            standing = [status_values(m) for m in w.status]
-            standing = [s for s in standing if rest_t <= float(s["sim_time"]) <= rest_t + 1.0]
-            assert len(standing) >= 15 and all(_at_rest(s) for s in standing)
-            assert len(w.tops) == n_tops                          # no TOPs while standing
-            w.send_speed(target.equilibrium["forward_speed"])
-            probe.wait_for(lambda: len(w.tops) >= n_tops + 6, 20, "6 TOPs walking again", procs)
-            st = w.last_status()
-            assert st["fallen"] == "false" and st["state"] == "walking"
-            assert float(st["top_pitch_rate"]) > 0.2                # walking, not creeping
-            assert sim.stop() == 0 and ctl.stop() == 0
     out = ctl.output()
     assert "stopping steps from a table of 121 x 8 x 5 TOP states" in out
     assert re.search(r"stopping step at TOP \d+ .*chosen in [0-9.]+ ms", out)
