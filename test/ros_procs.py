@@ -18,6 +18,7 @@ from pathlib import Path
 
 import rclpy
 from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -96,12 +97,15 @@ class Proc:
 class Probe:
     """The test's own rclpy node, in a private context on ``domain_id``."""
 
-    def __init__(self, domain_id: int, name: str = "probe"):
+    def __init__(self, domain_id: int, name: str = "probe", events: bool = False):
+        """``events``: spin an EventsExecutor, which keeps up with a 1 kHz topic at 5x lockstep (the
+        SingleThreadedExecutor falls tens of seconds behind); off by default: the perturbation tests
+        lost their status and perturbations messages with it once in a full run."""
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = Node(name, context=self.context)
-        self.executor = EventsExecutor(context=self.context)
+        self.executor = (EventsExecutor if events else SingleThreadedExecutor)(context=self.context)
         self.executor.add_node(self.node)
 
     def collect(self, msg_type, topic: str, qos) -> list:

@@ -157,8 +157,8 @@ def ros(tmp_path, monkeypatch):
     monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path / "ros_log"))
     made = []
 
-    def make(domain: int):
-        probe = Probe(domain)
+    def make(domain: int, events: bool = False):
+        probe = Probe(domain, events=events)
         made.append(probe)
         return ros_env(domain, tmp_path / "ros_log"), probe
     yield make

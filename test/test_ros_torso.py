@@ -156,7 +156,7 @@ def walk_with_law(ros, tmp_path, domain: int, model: str, params, speed: float, 
     target = law.equilibrium["top_pitch_rate"]
     if kind != "dp":     # a linear law is a law near its equilibrium: it starts walking at 0.8 x*
         sim_params = tuple(sim_params) + (f"initial_pitch_rate:={0.8 * target!r}",)
-    env, probe = ros(domain)
+    env, probe = ros(domain, events=True)     # it must keep up with the 1 kHz hip_state
     w = Walker(probe)
     raw_hips, hip_sub = probe.collect_raw(JointState, "hip_state", qos_profile("hip_state"))
     with sim_proc(env, tmp_path, f"model:={walkers.body_of(model)}", "real_time_factor:=0.0",
