@@ -250,11 +250,11 @@ class SimNode(Node):
         dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
         hooks = self.sim.hooks
         try:
+            limits = hooks.stand_limits()
             axes, tables, transform = ros_msgs.parse_stand_law(dims, msg.layout.data_offset, msg.data,
-                                                               hooks.stand_limits(), hooks.stand_grid)
-            law = StandTable(axes, tables, hooks.stand_limits(), transform)
-            if len(tables) == 1:
-                law = TorqueTable(axes[0], axes[1], tables[0], hooks.stand_limits()[0])
+                                                               limits, hooks.stand_grid)
+            law = (TorqueTable(axes[0], axes[1], tables[0], limits[0]) if len(tables) == 1
+                   else StandTable(axes, tables, limits, transform))
         except (ros_msgs.MessageError, ValueError) as e:
             with self._cond:
                 self._reject(f"stand_law ignored: {e}")
