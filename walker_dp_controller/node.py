@@ -178,8 +178,7 @@ class DpControllerNode(Node):
         stand = None
         if self.modes.wants_stopping_step:
             from .standing import stopping_step
-            start = (top.pitch_rate,) + ((top.torso_angle, top.torso_rate or 0.0)
-                                         if top.torso_angle is not None else ())
+            start = top.state(self._stand.spec.top_names)    # the law's own TOP state, by name
             t0 = time.perf_counter()
             stand = stopping_step(start, self._stand)
             chose_ms = (time.perf_counter() - t0) * 1e3
