@@ -347,7 +347,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     ss = command("solve-stand", cmd_solve_stand, "solve the 1 ms standing law (planar or torso walker) "
                  "and its stopping table, and write them")
-    ss.add_argument("--model", choices=("planar", "torso"), default="planar",
+    from .problems import standing_bodies
+    ss.add_argument("--model", choices=standing_bodies(), default="planar",
                     help="the walker that stands (default planar; torso: the 4-D law with the torso servo)")
     ss.add_argument("--out", required=True, help="output directory (shipped: policies/planar_stand, "
                                                  "policies/torso_stand)")

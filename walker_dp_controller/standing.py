@@ -34,7 +34,6 @@ lowest standing cost-to-go; after that touchdown the standing law runs every
 """
 from __future__ import annotations
 
-import importlib
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -46,21 +45,17 @@ from walker_sim.standing_table import StandTable
 from .dp.grid import Grid
 from .dp.solver import SolverOptions, _masked_cost, build_table, improved, q_values, solve
 from .policy import PolicyTable
+from .problems import module_of, standing_bodies
 
 STAND_MODEL = "planar_stand"
 
-#: The standing spec of each body that stands (its policy model is ``<body>_stand``).
-STAND_SPECS = {"planar": "walker_dp_controller.standing:StandingSpec",
-               "torso": "walker_dp_controller.problems.torso:TorsoStandingSpec"}
-
-
 def spec_class(body: str) -> type:
-    """The standing spec class of a simulated body; ValueError if it cannot stand."""
-    if body not in STAND_SPECS:
+    """The standing spec class of a simulated body (its problem module's ``standing_spec()``);
+    ValueError if it cannot stand.  The spec's policy model is ``<body>_stand``."""
+    if body not in standing_bodies():
         raise ValueError(f"no standing law for model {body!r}; the walkers that stand: "
-                         f"{', '.join(STAND_SPECS)}")
-    module, name = STAND_SPECS[body].split(":")
-    return getattr(importlib.import_module(module), name)
+                         f"{', '.join(standing_bodies())}")
+    return module_of(body).standing_spec()
 
 
 def _spec_from_metadata(meta: dict):

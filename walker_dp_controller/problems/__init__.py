@@ -18,6 +18,13 @@ def module_of(model: str):
     return importlib.import_module(walkers.get(model).problem)
 
 
+def standing_bodies() -> list:
+    """The registered bodies that stand: those whose problem module has ``standing_spec()``."""
+    from walker_sim import walkers
+    bodies = dict.fromkeys(walkers.body_of(n) for n in walkers.names())
+    return [b for b in bodies if hasattr(module_of(b), "standing_spec")]
+
+
 def get_problem(model: str, **kwargs):
     """The DP problem of a registered walker name (``planar``, ``torso``, ``torso-vertical``, ``roll``)."""
     return module_of(model).problem(model, **kwargs)

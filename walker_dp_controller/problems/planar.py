@@ -169,3 +169,9 @@ def format_equilibria(rows, model: str = "planar") -> str:
 
 
 CLOSED_LOOP = Loop("planar", observe=lambda sim, x: (x,), act=lambda pol, obs, p: pol.action(*obs))
+
+
+def standing_spec():
+    """The planar walker stands: its 1 ms standing law's spec (:mod:`walker_dp_controller.standing`)."""
+    from ..standing import StandingSpec
+    return StandingSpec

@@ -698,3 +698,8 @@ class TorsoStandingSpec:
         """The TOP-state grid of the stopping table: pitch rate, torso angle, torso rate."""
         return [_axis(*self.stop_table_pitch_rates), _axis(*self.stop_table_torso_angles),
                 _axis(*self.stop_table_torso_rates)]
+
+
+def standing_spec():
+    """The walker with a torso stands (both variants): the spec of its 4-D 1 ms standing law."""
+    return TorsoStandingSpec
