@@ -31,7 +31,7 @@ def top_state(top) -> tuple:
 
 def test_leg_mass_walker_settles_on_commanded_speeds_across_processes(ros, tmp_path):
     """From standing to v = 2.5, then v = 5: each settles on its equilibrium within 15 steps."""
-    env, probe = ros(94)
+    env, probe = ros(94, events=True)     # it keeps up with the 1 kHz hip_state it collects
     w = Walker(probe)
     raw_hips, hip_sub = probe.collect_raw(JointState, "hip_state", qos_profile("hip_state"))
     first, second = LIB.by_v(2.5), LIB.by_v(5.0)
