@@ -23,8 +23,12 @@ $(STAMP): requirements.txt requirements-dev.txt setup.py package.xml
 	for e in $(VENV)/lib/dp_walker/*; do ln -sf ../lib/dp_walker/$$(basename $$e) $(VENV)/bin/; done
 	touch $(STAMP)
 
+# Two pytest-xdist workers: the tests that start ROS processes form one group (their modules'
+# `pytestmark = pytest.mark.xdist_group("ros")`) and run one at a time on one worker, as in a
+# serial run; the offline tests share the other core.  TEST_WORKERS=0 runs the suite serially.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest -q test
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup test
 
 demo: $(STAMP)
 	$(VENV)/bin/walker_demo

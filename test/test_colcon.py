@@ -16,11 +16,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from ros_procs import Probe, Proc, ros_env
 from walker_sim.ros_common import qos_profile
+
+# starts ROS processes: one test at a time, on one pytest-xdist worker (see the Makefile's test target)
+pytestmark = pytest.mark.xdist_group("ros")
 
 ROOT = Path(__file__).resolve().parent.parent
 SKIP = {".git", ".venv", "build", "install", "log", "bags", "test", "benchmarks", "docs",

@@ -21,6 +21,9 @@ from walker_dp_controller.demo import (PAPER_SCHEDULE, Segment, Step, analyse, f
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 
+# starts ROS processes: one test at a time, on one pytest-xdist worker (see the Makefile's test target)
+pytestmark = pytest.mark.xdist_group("ros")
+
 SETTLE_STEPS = 12          # the slowest switch (to v = 10) takes 11 TOPs
 
 

@@ -28,6 +28,9 @@ from bag_ros import matched, stop
 from ros_procs import Probe, Proc, exe, ros_env
 from walker_sim.bag import read_bag
 
+# starts ROS processes: one test at a time, on one pytest-xdist worker (see the Makefile's test target)
+pytestmark = pytest.mark.xdist_group("ros")
+
 N = 2000                      # hip_state and /clock messages each: 2 s of a 1 kHz sim
 DEEP = QoSProfile(depth=N + 10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE,

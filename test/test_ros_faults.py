@@ -8,11 +8,15 @@ from __future__ import annotations
 import math
 import signal
 
+import pytest
 from rosbags.highlevel import AnyReader
 
 from ros_procs import Proc, exe, joint, stamp_ns
 from test_ros_nodes import LIB, Walker, controller_proc, ros, settled_within, sim_proc, switch_top  # noqa: F401
 from walker_sim.ros_msgs import parse_counts
+
+# starts ROS processes: one test at a time, on one pytest-xdist worker (see the Makefile's test target)
+pytestmark = pytest.mark.xdist_group("ros")
 
 
 def test_controller_killed_and_restarted_mid_walk(ros, tmp_path):

@@ -11,14 +11,18 @@ from __future__ import annotations
 import json
 import math
 
+import pytest
 from sensor_msgs.msg import JointState
 
-from ros_procs import deserialize_all, joint, stamp_ns
-from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_proc, switch_top  # noqa: F401
+from ros_procs import deserialize_all, joint
+from test_ros_nodes import Walker, answered_tops, controller_proc, ros, settled_within, sim_proc, switch_top  # noqa: F401
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 from walker_sim import walkers
 from walker_sim.ros_common import qos_profile
+
+# starts ROS processes: one test at a time, on one pytest-xdist worker (see the Makefile's test target)
+pytestmark = pytest.mark.xdist_group("ros")
 
 MODEL = "leg_mass"
 LIB = PolicyLibrary.load(default_policy_dir(MODEL))
@@ -61,9 +65,7 @@ def test_leg_mass_walker_settles_on_commanded_speeds_across_processes(ros, tmp_p
             probe.node.destroy_subscription(hip_sub)
             assert sim.stop() == 0 and ctl.stop() == 0
     # every answered TOP got the table's actions at its 3-D state (swing leg from the top message)
-    cmd_of = {stamp_ns(c): c for c in w.cmds}
-    answered = [(i, t, cmd_of[stamp_ns(t)]) for i, t in enumerate(w.tops) if stamp_ns(t) in cmd_of]
-    assert len(answered) >= len(w.tops) - 1
+    answered = answered_tops(w, ctl)
     for i, top, c in answered:
         assert list(top.name) == list(FIELDS.top_joints)
         pol = first if i < s else second

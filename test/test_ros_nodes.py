@@ -27,6 +27,9 @@ from walker_dp_controller.policy import PolicyLibrary
 from walker_sim import ros_msgs as wire
 from walker_sim.ros_common import qos_profile
 
+# starts ROS processes: one test at a time, on one pytest-xdist worker (see the Makefile's test target)
+pytestmark = pytest.mark.xdist_group("ros")
+
 TOL = 0.03          # rad/s
 LIB = PolicyLibrary.load(default_policy_dir("planar"))
 
@@ -204,6 +207,21 @@ def switch_top(w: Walker, policy, after: int, state=lambda top: (joint(top, "sta
                 math.isclose(joint(c, "stance_pitch", "effort"), tau, abs_tol=1e-12):
             return i
     return None
+
+
+def answered_tops(w: Walker, ctl) -> list:
+    """(index, TOP, its command) for every TOP, after waiting until every TOP but the last has its
+    command (the probe may still hold commands in its queue when the processes stop; the last
+    one may still be on its way).  Fails with the unanswered indices and the controller's log."""
+    try:
+        w.probe.wait_for(lambda: {stamp_ns(t) for t in w.tops[:-1]} <= {stamp_ns(c) for c in w.cmds},
+                         10, "the commands of every TOP but the last")
+    except AssertionError:
+        have = {stamp_ns(c) for c in w.cmds}
+        raise AssertionError(([i for i, t in enumerate(w.tops) if stamp_ns(t) not in have],
+                              len(w.tops), len(w.cmds), ctl.output()[-1500:]))
+    cmd_of = {stamp_ns(c): c for c in w.cmds}
+    return [(i, top, cmd_of[stamp_ns(top)]) for i, top in enumerate(w.tops) if stamp_ns(top) in cmd_of]
 
 
 def settled_within(rates, start: int, target: float, steps: int = 10, hold: int = 3) -> bool:

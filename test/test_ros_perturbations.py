@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 
+import pytest
 from geometry_msgs.msg import Vector3Stamped
 from rosbags.highlevel import AnyReader
 from std_msgs.msg import String
@@ -16,6 +17,9 @@ from ros_procs import Proc, exe
 from test_ros_nodes import LIB, Walker, controller_proc, ros, settled_within, sim_proc  # noqa: F401
 from walker_sim.perturbations import Perturbations, ModelMismatch
 from walker_sim.ros_common import qos_profile
+
+# starts ROS processes: one test at a time, on one pytest-xdist worker (see the Makefile's test target)
+pytestmark = pytest.mark.xdist_group("ros")
 
 
 def events(box) -> list:

@@ -18,6 +18,9 @@ from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_pro
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 
+# starts ROS processes: one test at a time, on one pytest-xdist worker (see the Makefile's test target)
+pytestmark = pytest.mark.xdist_group("ros")
+
 TORSO = PolicyLibrary.load(default_policy_dir("torso"))
 
 

@@ -16,11 +16,14 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from ros_procs import deserialize_all, raw_stamp_ns, Proc, exe, joint, ros_env, stamp_ns
-from test_ros_nodes import Walker, controller_proc, ros, settled_within, sim_proc, switch_top  # noqa: F401
+from test_ros_nodes import Walker, answered_tops, controller_proc, ros, settled_within, sim_proc, switch_top  # noqa: F401
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 from walker_sim import walkers
 from walker_sim.ros_common import qos_profile
+
+# starts ROS processes: one test at a time, on one pytest-xdist worker (see the Makefile's test target)
+pytestmark = pytest.mark.xdist_group("ros")
 
 TORSO = PolicyLibrary.load(default_policy_dir("torso"))
 VERTICAL = PolicyLibrary.load(default_policy_dir("torso-vertical"))
@@ -72,18 +75,7 @@ def test_torso_walker_reaches_commanded_speeds_across_processes(ros, tmp_path):
             assert st["model"] == "torso" and "torso_target" in st
             assert sim.stop() == 0 and ctl.stop() == 0
     # every command answers its TOP with the table's actions at (pitch rate, torso angle)
-    # the last commands may still be on their way to the probe when the processes stop
-    try:
-        probe.wait_for(lambda: {stamp_ns(t) for t in w.tops[:-1]} <= {stamp_ns(c) for c in w.cmds},
-                       10, "the commands of every TOP but the last")
-    except AssertionError:
-        have = {stamp_ns(c) for c in w.cmds}
-        raise AssertionError(([i for i, t in enumerate(w.tops) if stamp_ns(t) not in have],
-                              len(w.tops), len(w.cmds), ctl.output()[-1500:]))
-    cmd_of = {stamp_ns(c): c for c in w.cmds}
-    answered = [(i, top, cmd_of[stamp_ns(top)]) for i, top in enumerate(w.tops)
-                if stamp_ns(top) in cmd_of]
-    assert len(answered) >= len(w.tops) - 1
+    answered = answered_tops(w, ctl)
     for i, top, c in answered:
         assert list(top.name) == list(walkers.ros_fields("torso").top_joints)
         assert int(joint(c, "step_index")) == int(joint(top, "step_index")) == i
