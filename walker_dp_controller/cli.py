@@ -31,6 +31,8 @@ from pathlib import Path
 from walker_sim import walkers
 from .cli_support import EXIT_FAILED, CliError, check_model, load_library
 
+TERRAIN_SAMPLES = 9   # default --terrain-samples (the shipped policies/planar_terrain)
+
 
 def _floats(text: str) -> list:
     try:
@@ -109,6 +111,24 @@ def _analysis(args):
     return importlib.import_module(name)
 
 
+def _terrain_design(args, mod):
+    """The TerrainDesign of ``--terrain-amplitude A [--terrain-samples K]``, or None (flat ground)."""
+    a, k = args.terrain_amplitude, args.terrain_samples
+    if a is None:
+        if k is not None:
+            raise CliError("--terrain-samples goes with --terrain-amplitude A (m)")
+        return None
+    if not math.isfinite(a) or a < 0:
+        raise CliError(f"--terrain-amplitude must be a finite height >= 0 m (e.g. 0.02), got {a!r}")
+    if k is not None and k < 1:
+        raise CliError(f"--terrain-samples must be an integer >= 1, got {k}")
+    if not getattr(mod.problem(args.model), "supports_terrain_design", False):
+        raise CliError(f"--terrain-amplitude: the terrain-aware design is implemented for --model planar only, "
+                       f"not {args.model} (see docs/terrain_design.md)")
+    from .problems.base import TerrainDesign
+    return TerrainDesign(a, TERRAIN_SAMPLES if k is None else k)
+
+
 def cmd_solve(args):
     from .design import design_libraries, design_library
     from .dp.solver import SolverOptions
@@ -125,6 +145,9 @@ def cmd_solve(args):
     params = _params(args, mod)
     if params is not None:
         kw["params"] = params
+    terrain = _terrain_design(args, mod)
+    if terrain is not None:
+        kw["terrain"] = terrain
     opts = SolverOptions(discount=args.discount, method=args.method)
     problem = mod.problem(args.model, **kw)
     if args.vertical_out:
@@ -339,6 +362,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--velocities", type=_floats, help="desired velocities v in m/s (default: the paper's 15)")
     s.add_argument("--discount", type=float, default=0.99, help="discount per step (default 0.99)")
     s.add_argument("--method", choices=("policy_iteration", "value_iteration"), default="policy_iteration")
+    s.add_argument("--terrain-amplitude", type=float, metavar="A",
+                   help="design for random ground: each step's foothold height change uniform in [-A, A] m "
+                        "(planar only; the Bellman update takes the expectation; default: flat ground)")
+    s.add_argument("--terrain-samples", type=int, metavar="K",
+                   help=f"height-change samples per (state, action) (midpoint rule; default {TERRAIN_SAMPLES})")
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument("--vertical-out", metavar="DIR",
                    help="with --model torso: also solve torso-vertical into DIR from the same transition "

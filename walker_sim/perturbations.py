@@ -384,13 +384,14 @@ class PerturbedStep(NamedTuple):
     next_pitch_rate: np.ndarray  # rad/s at the next TOP (nan where failed)
     reason: np.ndarray           # int8, codes of :data:`REASONS`
     touchdown_angle: np.ndarray  # rad, stance angle at touchdown (nan where unreachable)
+    step_time: np.ndarray = None # s from TOP to TOP (nan where failed or pushed; None: not asked for)
 
     fell = planar.StepResult.fell
 
 
 def perturbed_step_map(pitch_rate, step_angle, ankle_torque, params: PlanarParams = PlanarParams(),
                        height_change=0.0, push=0.0, push_phase=0.5, mass=None, leg_length=None,
-                       max_ankle_torque=None) -> PerturbedStep:
+                       max_ankle_torque=None, with_time: bool = False) -> PerturbedStep:
     """Vectorised TOP-to-TOP map with a foothold height change, a push and scaled parameters.
 
     All array arguments broadcast.  ``mass``, ``leg_length`` and
@@ -399,7 +400,12 @@ def perturbed_step_map(pitch_rate, step_angle, ankle_torque, params: PlanarParam
     (the simulated actuator).  ``push`` (N s) acts at the stance angle
     ``push_phase * theta_td`` of phase 1.  With no height change, no push and
     nominal parameters it equals :func:`walker_sim.models.planar.step_map`.
-    The step time is not computed (use the 1 ms simulator for timing).
+
+    ``with_time``: also the step time (s), the planar model's phase-time
+    integral over phase 1 (0 -> theta_td) and phase 2 (theta_td - phi -> 0),
+    the TOP taken on the new stance foot's own level; bit-identical to
+    ``step_map``'s on flat ground.  A pushed step's time is not computed
+    (nan; use the 1 ms simulator).
     """
     p = params
     m = np.asarray(p.mass if mass is None else mass, dtype=float)
@@ -455,5 +461,11 @@ def perturbed_step_map(pitch_rate, step_angle, ankle_torque, params: PlanarParam
         w2 = np.sqrt(np.maximum(w2_sq, 0.0))
         reason[(reason == planar.OK) & (w2 > p.max_pitch_rate)] = planar.TOO_FAST
         ok = reason == planar.OK
+        step_time = None
+        if with_time:   # the model's quadrature, its params per element (the last axis: the nodes)
+            pt = dataclasses.replace(p, mass=m[..., None], leg_length=l[..., None])
+            t = planar._phase_time(w0, tau, th_td, pt) + planar._phase_time(w2, tau, th_plus, pt)
+            step_time = np.where(ok & (J == 0.0), t, np.nan)
     return PerturbedStep(np.where(ok, w2, np.nan), reason,
-                         np.where(valid & (reason != TRIPPED) & (reason != MISSED_FOOTHOLD), th_td, np.nan))
+                         np.where(valid & (reason != TRIPPED) & (reason != MISSED_FOOTHOLD), th_td, np.nan),
+                         step_time)

@@ -58,6 +58,9 @@ model)``
 """
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 
 from walker_sim import walkers
@@ -152,6 +155,36 @@ def step_json(model, names, state: dict, action: dict, params, extra=()) -> dict
             "step_time": num(result.step_time), "fell": fell, "reason": model.REASONS[int(result.reason)]}
 
 
+@dataclass(frozen=True)
+class TerrainDesign:
+    """The ground a terrain-aware table is designed for: each step's foothold height change
+    ``dh`` i.i.d. uniform in [-amplitude, amplitude] (m), the sim's ``Terrain.random(a, mode='steps')``,
+    taken in the Bellman update as the ``samples``-point midpoint rule of that distribution.
+
+    A problem with a ``terrain`` field (``supports_terrain_design``) builds its
+    table with these disturbances (:func:`walker_dp_controller.dp.solver.build_table`).
+    """
+
+    amplitude: float = 0.0   # m
+    samples: int = 1
+
+    def __post_init__(self):
+        a, k = self.amplitude, self.samples
+        if isinstance(a, bool) or not isinstance(a, (int, float)) or not math.isfinite(a) or a < 0:
+            raise ValueError(f"terrain amplitude must be a finite number >= 0 m, got {a!r}")
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+            raise ValueError(f"terrain samples must be an integer >= 1, got {k!r}")
+
+    def disturbances(self):
+        """(height changes (K,), probabilities (K,)) for :func:`~walker_dp_controller.dp.solver.build_table`."""
+        from ..dp.solver import midpoint_uniform
+        return midpoint_uniform(float(self.amplitude), int(self.samples))
+
+    def to_dict(self) -> dict:
+        return {"amplitude": float(self.amplitude), "samples": int(self.samples),
+                "distribution": "uniform", "mode": "steps", "quadrature": "midpoint"}
+
+
 class Problem:
     """Base of the walkers' DP problems: the shared cost and design hooks.
 
@@ -164,6 +197,8 @@ class Problem:
     notes: dict = {}
     #: Whether the torso weight enters the cost (and the metadata's weights).
     uses_torso_weight = False
+    #: Whether the problem takes ``terrain=TerrainDesign(...)``: a table over the next foothold's height.
+    supports_terrain_design = False
 
     def build_table(self):
         raise NotImplementedError
@@ -187,8 +222,9 @@ class Problem:
         return terms
 
     def cost_terms(self, table) -> dict:
-        """Named, unweighted cost terms for every (state, action) of ``table``."""
-        acts = {n: table.actions[None, :, i] for i, n in enumerate(table.action_names)}
+        """Named, unweighted cost terms for every (state, action) of ``table`` (and sample, if stochastic)."""
+        tail = (None,) * (table.step_time.ndim - 2)
+        acts = {n: table.actions[(None, slice(None), i, *tail)] for i, n in enumerate(table.action_names)}
         return self._terms(acts, table.step_time)
 
     def cost_from_actions(self, acts: dict, step_time, v: float):
@@ -213,10 +249,16 @@ class Problem:
         return {"torque": w.torque, "swing": w.swing, "velocity": w.velocity}
 
     def metadata(self, options) -> dict:
-        """What every policy file of this problem records (besides solver and equilibrium)."""
+        """What every policy file of this problem records (besides solver and equilibrium).
+
+        A terrain-aware design (``terrain`` set) adds ``terrain_design``
+        (:meth:`TerrainDesign.to_dict`: the amplitude and samples it was designed for).
+        """
+        terrain = getattr(self, "terrain", None)
         return {"params": self.params.to_dict(), "weights": self.weights_dict(),
                 "discount": options.discount, "grid": self.grid.to_dict(),
-                "fail_cost": options.fail_cost, **self.notes}
+                "fail_cost": options.fail_cost, **self.notes,
+                **({"terrain_design": terrain.to_dict()} if terrain is not None else {})}
 
     def prepare_table(self, table):
         """The table this problem solves on, from one built (possibly for a sibling walker)."""

@@ -18,14 +18,14 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from walker_sim import walkers
+from walker_sim import perturbations, walkers
 from walker_sim.models import planar
 from ..closed_loop import Loop
 from ..dp import costs
 from ..dp.grid import Grid
 from ..dp.solver import TransitionTable, build_table
 from .base import (PAPER_VELOCITIES, STEP_COLUMN, TIME_SPEED_COLUMNS, TORQUE_COLUMN, V_COLUMNS, Problem,
-                   format_rows, planar_row, step_json)
+                   TerrainDesign, format_rows, planar_row, step_json)
 
 # Paper Section III: equilibrium TOP pitch rate (rad/s) for each v of PAPER_VELOCITIES.
 PAPER_PLANAR_EQUILIBRIA = (0.29, 0.43, 0.55, 0.75, 0.91, 1.05, 1.17, 1.27,
@@ -60,7 +60,12 @@ class PlanarGridSpec:
 
 @dataclass(frozen=True)
 class PlanarProblem(Problem):
-    """The planar compass gait of Section III with the cost of equation (3)."""
+    """The planar compass gait of Section III with the cost of equation (3).
+
+    ``terrain``: None (flat ground, the paper's deterministic table) or a
+    :class:`TerrainDesign`: the table then holds the step on each of its
+    height-change samples (``docs/planar_model.md``, "Terrain-aware design").
+    """
 
     params: planar.PlanarParams = planar.PlanarParams()
     grid: PlanarGridSpec = PlanarGridSpec()
@@ -68,14 +73,26 @@ class PlanarProblem(Problem):
     model: str = "planar"
     state_names: tuple = STATE_NAMES
     action_names: tuple = ACTION_NAMES
+    terrain: TerrainDesign | None = None
+
+    supports_terrain_design = True
 
     def step(self, states, actions):
         r = planar.step_map(states[..., 0], actions[..., 0], actions[..., 1], self.params)
         return r.next_pitch_rate[..., None], r.step_time, r.reason
 
+    def terrain_step(self, states, actions, height_change):
+        """The step onto a foothold ``height_change`` m above the stance foot; TOP on the new foot's level."""
+        r = perturbations.perturbed_step_map(states[..., 0], actions[..., 0], actions[..., 1], self.params,
+                                             height_change=height_change, with_time=True)
+        return r.next_pitch_rate[..., None], r.step_time, r.reason
+
     def build_table(self) -> TransitionTable:
-        return build_table(self.step, self.grid.state_grid(self.params), self.action_names,
-                           self.grid.action_axes(self.params))
+        grid, axes = self.grid.state_grid(self.params), self.grid.action_axes(self.params)
+        if self.terrain is None:
+            return build_table(self.step, grid, self.action_names, axes)
+        return build_table(self.terrain_step, grid, self.action_names, axes,
+                           disturbances=self.terrain.disturbances())
 
     def equilibrium(self, policy) -> dict:
         return planar_equilibrium(policy, self.params)
