@@ -43,6 +43,7 @@ soak: $(STAMP)
 
 policies: $(STAMP)
 	$(VENV)/bin/walker_dp solve --model planar --out policies/planar
+	$(VENV)/bin/walker_dp solve --model planar --terrain-amplitude 0.025 --terrain-samples 9 --out policies/planar_terrain
 	$(VENV)/bin/walker_dp solve-stand --out policies/planar_stand
 	$(VENV)/bin/walker_dp solve --model torso --out policies/torso --vertical-out policies/torso_vertical
 	$(VENV)/bin/walker_dp solve-stand --model torso --out policies/torso_stand

@@ -420,6 +420,9 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--controllers", default=None,
                     help="comma-separated controller types of dp,gain_scheduled,lqr (default: all three for "
                          "planar, dp for the other walkers)")
+    rb.add_argument("--compare-policies", metavar="DIR",
+                    help="a second policy set (e.g. policies/planar_terrain): every controller runs on both, "
+                         "side by side (labels <controller>@<folder>)")
     rb.add_argument("--quick", action="store_true", help="coarse scans, 3 seeds, no simulator check (seconds)")
     rb.add_argument("--no-sim-check", action="store_true", help="skip re-running thresholds on the 1 ms simulator")
     rb.add_argument("--quiet", action="store_true", help="no progress lines")

@@ -29,6 +29,7 @@ from types import ModuleType
 
 from ...cli_support import CliError, check_model, load_library, write_report
 from ...control_laws import CONTROLLER_TYPES
+from ...paths import default_policy_dir
 from .core import controller_laws
 
 
@@ -54,6 +55,11 @@ def report_stem(model: str) -> str:
     return metrics_module(model).REPORT_STEM.format(policy_dir=check_model(model).policy_dir)
 
 
+def set_name(model: str, policies) -> str:
+    """The label of a policy set in a comparison: its folder's name (the shipped one's without ``policies``)."""
+    return Path(policies or default_policy_dir(model)).resolve().name
+
+
 def _controllers(model: str, metrics: ModuleType, given) -> list:
     text = ",".join(metrics.CONTROLLERS) if given is None else given
     kinds = [k.strip() for k in text.split(",") if k.strip()]
@@ -68,7 +74,10 @@ def run_command(args) -> int:
     ``args``: ``model``, ``policies`` (None: the shipped ones), ``out`` (None:
     :func:`default_out`), ``controllers`` (comma-separated controller types;
     None: the walker's ``CONTROLLERS``),
-    ``quick``, ``no_sim_check``, ``quiet``.  Bad input raises CliError.
+    ``quick``, ``no_sim_check``, ``quiet`` and ``compare_policies`` (None, or
+    a second policy folder: every controller runs on both sets, labelled
+    ``<controller>@<folder name>``, side by side in one report).  Bad input
+    raises CliError.
     """
     metrics = metrics_module(args.model)
     kinds = _controllers(args.model, metrics, args.controllers)
@@ -85,10 +94,26 @@ def run_command(args) -> int:
             at = "" if v is None else f" v={v:g}"     # the torso loop batches every policy at once
             print(f"  {kind}{at} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
 
-    results = metrics.evaluate_laws(controller_laws(lib, kinds), lib.policies, spec, progress=progress)
+    compare = getattr(args, "compare_policies", None)
+    if compare is None:
+        results = metrics.evaluate_laws(controller_laws(lib, kinds), lib.policies, spec, progress=progress)
+    else:
+        results = {}
+        sets = [(args.policies, lib), (compare, load_library(args.model, compare))]
+        names = [set_name(args.model, d) for d, _ in sets]
+        if names[0] == names[1]:
+            raise CliError(f"--compare-policies names the same set as --policies ({names[0]}); give another folder")
+        if len(sets[1][1].policies) != len(lib.policies):
+            raise CliError(f"--compare-policies: {names[1]} has {len(sets[1][1].policies)} policies, "
+                           f"{names[0]} {len(lib.policies)}; the report pairs them by design velocity")
+        for name, (_, library) in zip(names, sets):
+            got = metrics.evaluate_laws(controller_laws(library, kinds), library.policies, spec, progress=progress)
+            results.update({f"{k}@{name}": r for k, r in got.items()})
     written = metrics.write_figures(results, spec, out.parent / "figures", stem)
     command = (f"walker_dp robustness --model {args.model}"
                + ("" if kinds == list(metrics.CONTROLLERS) else f" --controllers {','.join(kinds)}")
+               + ("" if compare is None else f" --policies {args.policies or default_policy_dir(args.model)}"
+                  f" --compare-policies {compare}")
                + (" --quick" if args.quick else ""))
     text = metrics.format_report(results, spec, time.perf_counter() - t0, command, stem)
     return write_report(out, text, written)

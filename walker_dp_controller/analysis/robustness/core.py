@@ -475,7 +475,14 @@ class Report:
     @staticmethod
     def controllers_text(kinds) -> str:
         """The sentence naming the controller types ``kinds`` a report compares."""
-        return ("Controllers: " + ", ".join(CONTROLLER_NAMES[k] for k in kinds)
+        def name(k):   # "dp", or "dp@planar_terrain": a controller on a named policy set (a comparison)
+            kind, _, where = k.partition("@")
+            if not where:
+                return CONTROLLER_NAMES[kind]
+            what = CONTROLLER_NAMES[kind].split(" = ", 1)[1].replace("the shipped DP tables (the paper)",
+                                                                     "the DP tables")
+            return f"`{k}` = {what} of the set `{where}`"
+        return ("Controllers: " + ", ".join(name(k) for k in kinds)
                 + " (`walker_dp_controller/control_laws.py`, `linear_laws.py`).")
 
     @staticmethod

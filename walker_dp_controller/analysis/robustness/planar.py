@@ -507,6 +507,13 @@ def _most(results, attr) -> str:
 
 
 COLORS = {"dp": "C0", "gain_scheduled": "C1", "lqr": "C2"}
+_SECOND = {"dp": "C3", "gain_scheduled": "C4", "lqr": "C5"}     # the second set of a comparison
+
+
+def _color(label: str, first: str) -> str:
+    """A result label's colour: its controller's; ``kind@set`` labels of the second set get their own."""
+    kind, _, where = label.partition("@")
+    return COLORS.get(kind, "k") if not where or where == first else _SECOND.get(kind, "k")
 
 
 def write_figures(results: dict, spec: RobustnessSpec, out_dir, stem: str = "robustness") -> list:
@@ -514,6 +521,7 @@ def write_figures(results: dict, spec: RobustnessSpec, out_dir, stem: str = "rob
     figs = Figures(out_dir)
     plt = figs.plt
     kinds = list(results)
+    first_set = kinds[0].partition("@")[2]
 
     def speeds(k):
         return np.array([r.forward_speed for r in results[k]])
@@ -524,7 +532,7 @@ def write_figures(results: dict, spec: RobustnessSpec, out_dir, stem: str = "rob
     for ax, k in zip(axes[0], kinds):
         for r in results[k]:
             for a, b in r.basin_intervals:
-                ax.plot([max(a - half, 0.0), min(b + half, 3.0)], [r.forward_speed] * 2, color=COLORS.get(k, "k"),
+                ax.plot([max(a - half, 0.0), min(b + half, 3.0)], [r.forward_speed] * 2, color=_color(k, first_set),
                         lw=4, solid_capstyle="butt")
             ax.plot(r.x_star, r.forward_speed, "k|", ms=9)
         ax.set_xlim(0, 3)
@@ -536,7 +544,7 @@ def write_figures(results: dict, spec: RobustnessSpec, out_dir, stem: str = "rob
     figs.save(fig, f"{stem}_basin.png")
 
     def series(label, fn, style):
-        return [(speeds(k), [fn(r) for r in results[k]], style, f"{k} {label}".strip(), COLORS.get(k, "k"))
+        return [(speeds(k), [fn(r) for r in results[k]], style, f"{k} {label}".strip(), _color(k, first_set))
                 for k in kinds]
 
     figs.lines(f"{stem}_push.png", "largest push recovered (N s)",
@@ -547,14 +555,14 @@ def write_figures(results: dict, spec: RobustnessSpec, out_dir, stem: str = "rob
     figs.lines(f"{stem}_terrain.png", "terrain amplitude a (mm)",
                f"Random terrain (height change per step in [-a, a]) walked {spec.terrain_steps} steps, "
                f"{spec.seeds} seeds",
-               [(speeds(k), [r.terrain * 1000 for r in results[k]], "o-", k, COLORS.get(k, "k")) for k in kinds]
+               [(speeds(k), [r.terrain * 1000 for r in results[k]], "o-", k, _color(k, first_set)) for k in kinds]
                + [([r.forward_speed for r in first], [r.clearance * 1000 for r in first], "k:",
                    "clearance l(1 - cos phi*) at x*", None)])
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
     for k in kinds:
         s = speeds(k)
-        c = COLORS.get(k, "k")
+        c = _color(k, first_set)
         axes[0].fill_between(s, [r.mass[0] for r in results[k]], [r.mass[1] for r in results[k]], color=c,
                              alpha=0.25, label=k)
         axes[1].fill_between(s, [r.leg_length[0] for r in results[k]], [r.leg_length[1] for r in results[k]],
