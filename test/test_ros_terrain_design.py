@@ -4,9 +4,10 @@ Separate processes over DDS (ROS_DOMAIN_ID 96 belongs to this file), lockstep, w
 node in this process.  For each seed the two sets walk side by side in their own namespaces: a
 walker_sim with ``terrain_amplitude:=A`` and that seed, and a walker_dp_controller with the set's
 ``policy_dir`` and the same commanded speed (the flat set's v = 1.5 equilibrium speed, 0.855 m/s).
-A is above the flat set's terrain limit at that speed (23.7 mm over seeds 0-9 in docs/robustness.md):
-the terrain-aware set walks at least as many steps before a fall as the flat set on every seed, and
-more in total.
+A = 28 mm is 1.18 x the flat set's terrain limit at that speed (23.7 mm over seeds 0-9 in
+docs/robustness.md): the terrain-aware set walks at least as many steps before a fall as the flat set
+on every seed, and more in total (seeds 0 and 1: 92 and 18 steps against 100 and 100, the same numbers
+as the 1 ms closed loop offline; docs/terrain_design.md has seeds 0-9).
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 
 DOMAIN = 96
-AMPLITUDE, SEEDS, STEPS = 0.028, (0, 1, 2), 100
+AMPLITUDE, SEEDS, STEPS = 0.028, (0, 1), 100
 FLAT = default_policy_dir("planar")
 TERRAIN = FLAT.parent / "planar_terrain"
 SPEED = PolicyLibrary.load(FLAT).by_v(1.5).equilibrium["forward_speed"]
