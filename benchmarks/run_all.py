@@ -4,7 +4,7 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ORDER = ["bench_planar_dp.py", "bench_torso_dp.py", "bench_roll_dp.py", "bench_leg_mass_dp.py", "bench_controllers.py",
+ORDER = ["bench_planar_dp.py", "bench_terrain_dp.py", "bench_torso_dp.py", "bench_roll_dp.py", "bench_leg_mass_dp.py", "bench_controllers.py",
          "bench_ros.py", "bench_sweep.py", "bench_bag.py"]
 
 if __name__ == "__main__":

@@ -35,6 +35,12 @@ def flat():
     return pr, pr.build_table()
 
 
+@pytest.fixture(scope="module")
+def shipped():
+    flat = PolicyLibrary.load(default_policy_dir("planar"))
+    return flat, PolicyLibrary.load(default_policy_dir("planar").parent / "planar_terrain")
+
+
 def test_one_sample_at_zero_is_the_deterministic_table_bit_for_bit(flat):
     pr, det = flat
     one = PlanarProblem(grid=SMALL, terrain=TerrainDesign(0.0, 1))
@@ -160,4 +166,65 @@ def test_shipped_terrain_set_carries_its_design():
     assert len(designs) == 1
     d = lib.policies[0].metadata["terrain_design"]
     assert 0.015 <= d["amplitude"] <= 0.03 and d["samples"] >= 5
-    assert all(p.equilibrium["stable"] for p in lib.policies)
+    # equilibria: fixed points, or (as the flat set's v = 1.5) a tiny 2-cycle of the discretised law
+    assert all(p.equilibrium["stable"] or p.equilibrium["limit_cycle_amplitude"] < 0.015 for p in lib.policies)
+
+
+def test_terrain_set_walks_every_library_speed_and_settles_fig6_on_flat_ground(shipped):
+    from walker_dp_controller.analysis import terrain_design as td
+    from walker_dp_controller.closed_loop import run_schedule, settle_table
+    flat, terrain = shipped
+    for pol in terrain.policies:
+        assert td.steps_before_fall(pol, 0.0, 0, steps=40) == 40, pol.v
+    rows = {name: settle_table(run_schedule(lib)) for name, lib in (("flat", flat), ("terrain", terrain))}
+    assert not run_schedule(terrain).fell
+    for f, t in zip(rows["flat"], rows["terrain"]):
+        assert t["steps_to_settle"] is not None and t["steps_to_settle"] <= f["steps_to_settle"] + 2, (f, t)
+
+
+# --- the analysis: flat vs terrain-aware, and the side-by-side robustness report ----------------
+
+def test_terrain_design_keeps_more_energy_at_slow_speeds(shipped):
+    from walker_dp_controller.analysis import terrain_design as td
+    flat, terrain = shipped
+    rows = td.strategy_rows(flat, terrain)
+    f, t = rows[0]                                        # v = 0.5
+    assert t["x_star"] > f["x_star"] + 0.2 and t["up_step"] > 4 * f["up_step"]
+    assert t["energy_climb"] == pytest.approx(t["x_star"] ** 2 / (2 * 9.81))
+    # the up-step limit is a real limit of the exact step map
+    phi, tau = t["step_angle"], t["ankle_torque"]
+    assert not pert.perturbed_step_map(t["x_star"], phi, tau, height_change=t["up_step"] - 1e-4).fell
+    assert pert.perturbed_step_map(t["x_star"], phi, tau, height_change=t["up_step"] + 1e-4).fell
+    # the fast designs hardly change (within 0.02 m/s)
+    assert all(abs(f["speed"] - t["speed"]) < 0.02 for f, t in rows[5:])
+
+
+def test_terrain_design_walks_further_offline(shipped):
+    from walker_dp_controller.analysis import terrain_design as td
+    flat, terrain = shipped
+    walks = td.walk_table({"flat": flat, "terrain": terrain}, 0.855, amplitudes=(0.028,), seeds=(1,), steps=40)
+    assert walks["flat"][0.028] == [18] and walks["terrain"][0.028] == [40]
+
+
+def test_cli_terrain_design_refuses_a_flat_second_set():
+    r = walker_dp("terrain-design", "--compare-policies", str(default_policy_dir("planar")), "--out", "x.md")
+    assert r.returncode != 0 and "same set" in r.stderr
+    r = walker_dp("terrain-design", "--speed", "-1", "--out", "x.md")
+    assert r.returncode != 0 and "--speed" in r.stderr
+
+
+def test_robustness_reports_two_sets_side_by_side(tmp_path):
+    flat_dir, terrain_dir = tmp_path / "flat", tmp_path / "rough"
+    design_library(PlanarProblem(grid=SMALL), [3.0], flat_dir)
+    design_library(PlanarProblem(grid=SMALL, terrain=TerrainDesign(0.02, 3)), [3.0], terrain_dir)
+    out = tmp_path / "rep" / "r.md"
+    r = walker_dp("robustness", "--model", "planar", "--controllers", "dp", "--policies", str(flat_dir),
+                  "--compare-policies", str(terrain_dir), "--quick", "--quiet", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    text = out.read_text()
+    assert "`dp@flat`" in text and "`dp@rough`" in text and "of the set `rough`" in text
+    assert "| dp@flat (mm; fails by) | dp@rough (mm; fails by) |" in text
+    assert (tmp_path / "rep" / "figures" / "robustness_terrain.png").exists()
+    r = walker_dp("robustness", "--model", "planar", "--policies", str(flat_dir), "--compare-policies",
+                  str(flat_dir), "--quick", "--out", str(out))
+    assert r.returncode != 0 and "same set" in r.stderr

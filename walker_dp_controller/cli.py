@@ -266,6 +266,44 @@ def cmd_robustness(args):
     return run_command(args)
 
 
+def cmd_terrain_design(args):
+    """Flat vs terrain-aware planar policies: laws, equilibria, margins, settling, steps on rough ground."""
+    import time
+    from .analysis import terrain_design as td
+    from .cli_support import write_report
+    from .closed_loop import run_schedule, settle_table
+    from .paths import default_policy_dir
+    t0 = time.perf_counter()
+    first = args.policies or str(default_policy_dir("planar"))
+    second = args.compare_policies or str(default_policy_dir("planar").parent / "planar_terrain")
+    libs = [load_library("planar", d) for d in (first, second)]
+    names = [Path(d).resolve().name for d in (first, second)]
+    if names[0] == names[1]:
+        raise CliError("--policies and --compare-policies name the same set; give two different folders")
+    design = libs[1].policies[0].metadata.get("terrain_design")
+    if design is None:
+        raise CliError(f"{second} has no terrain_design in its metadata: give a set solved with "
+                       f"`walker_dp solve --terrain-amplitude A` as --compare-policies")
+    if not (args.speed > 0 and math.isfinite(args.speed)):
+        raise CliError("--speed must be a positive speed command (m/s)")
+    if args.seeds < 1 or args.steps < 1:
+        raise CliError("--seeds and --steps must be integers >= 1")
+    try:
+        rows = td.strategy_rows(*libs)
+    except ValueError as e:
+        raise CliError(str(e)) from None
+    settle = [settle_table(run_schedule(lib)) for lib in libs]
+    walks = td.walk_table(dict(zip(names, libs)), args.speed, seeds=range(args.seeds), steps=args.steps)
+    out = Path(args.out)
+    fig = td.plot(libs[0], libs[1], rows, out.parent / "figures" / "terrain_design.png", names)
+    shown = [args.policies or "policies/planar", args.compare_policies or "policies/planar_terrain"]
+    command = (f"walker_dp terrain-design --policies {shown[0]} --compare-policies {shown[1]} "
+               f"--speed {args.speed:g} --seeds {args.seeds} --steps {args.steps}")
+    text = td.format_report(libs[0], libs[1], names, rows, settle, walks, args.speed, design,
+                            f"figures/{fig.name}", command, time.perf_counter() - t0)
+    return write_report(out, text, [fig])
+
+
 def cmd_sweep(args):
     from .sweep import SweepError, load_spec, run_sweep
     try:
@@ -426,6 +464,19 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--quick", action="store_true", help="coarse scans, 3 seeds, no simulator check (seconds)")
     rb.add_argument("--no-sim-check", action="store_true", help="skip re-running thresholds on the 1 ms simulator")
     rb.add_argument("--quiet", action="store_true", help="no progress lines")
+
+    td = command("terrain-design", cmd_terrain_design, "flat vs terrain-aware planar policies: laws, "
+                                                       "equilibria, energy margins, settling, steps on rough "
+                                                       "ground (docs/terrain_design.md)")
+    td.add_argument("--policies", help="the flat-ground set (default: policies/planar)")
+    td.add_argument("--compare-policies", metavar="DIR",
+                    help="the terrain-aware set (default: policies/planar_terrain)")
+    td.add_argument("--speed", type=float, default=0.855, help="commanded speed on rough ground (m/s; default "
+                                                                "0.855, the flat v = 1.5 equilibrium)")
+    td.add_argument("--seeds", type=int, default=10, help="terrain seeds 0..N-1 (default 10)")
+    td.add_argument("--steps", type=int, default=100, help="steps per walk (default 100)")
+    td.add_argument("--out", default="docs/terrain_design.md", help="markdown report; the figure goes to "
+                                                                    "figures/ beside it")
 
     pb = command("plot-bag", cmd_plot_bag, "Fig. 6-style figure from a recorded bag")
     pb.add_argument("bag", help="bag directory (or .mcap file)")

@@ -112,7 +112,7 @@ def run_command(args) -> int:
     written = metrics.write_figures(results, spec, out.parent / "figures", stem)
     command = (f"walker_dp robustness --model {args.model}"
                + ("" if kinds == list(metrics.CONTROLLERS) else f" --controllers {','.join(kinds)}")
-               + ("" if compare is None else f" --policies {args.policies or default_policy_dir(args.model)}"
+               + ("" if compare is None else f" --policies {args.policies or 'policies/' + check_model(args.model).policy_dir}"
                   f" --compare-policies {compare}")
                + (" --quick" if args.quick else ""))
     text = metrics.format_report(results, spec, time.perf_counter() - t0, command, stem)
