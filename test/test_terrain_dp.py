@@ -224,7 +224,8 @@ def test_robustness_reports_two_sets_side_by_side(tmp_path):
     text = out.read_text()
     assert "`dp@flat`" in text and "`dp@rough`" in text and "of the set `rough`" in text
     assert "| dp@flat (mm; fails by) | dp@rough (mm; fails by) |" in text
-    assert (tmp_path / "rep" / "figures" / "robustness_terrain.png").exists()
+    assert (tmp_path / "rep" / "figures" / "robustness_rough_terrain.png").exists()
+    assert "figures/robustness_rough_terrain.png" in text
     r = walker_dp("robustness", "--model", "planar", "--policies", str(flat_dir), "--compare-policies",
                   str(flat_dir), "--quick", "--out", str(out))
     assert r.returncode != 0 and "same set" in r.stderr

@@ -460,7 +460,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "planar, dp for the other walkers)")
     rb.add_argument("--compare-policies", metavar="DIR",
                     help="a second policy set (e.g. policies/planar_terrain): every controller runs on both, "
-                         "side by side (labels <controller>@<folder>)")
+                         "side by side (labels <controller>@<folder>); report and figures "
+                         "robustness_<folder> (default docs/robustness_<folder>.md)")
     rb.add_argument("--quick", action="store_true", help="coarse scans, 3 seeds, no simulator check (seconds)")
     rb.add_argument("--no-sim-check", action="store_true", help="skip re-running thresholds on the 1 ms simulator")
     rb.add_argument("--quiet", action="store_true", help="no progress lines")

@@ -85,8 +85,12 @@ def run_command(args) -> int:
     spec = metrics.Spec.quick() if args.quick else metrics.Spec()
     if args.no_sim_check:
         spec = spec.without_sim_check()
+    compare = getattr(args, "compare_policies", None)
     stem = report_stem(args.model)
-    out = Path(args.out) if args.out is not None else default_out(args.model)
+    if compare is not None:   # its own report and figure names: robustness_<second set>
+        stem = f"{stem}_{set_name(args.model, compare)}"
+    out = Path(args.out) if args.out is not None else (default_out(args.model) if compare is None
+                                                       else Path("docs") / f"{stem}.md")
     t0 = time.perf_counter()
 
     def progress(kind, v):
@@ -94,7 +98,6 @@ def run_command(args) -> int:
             at = "" if v is None else f" v={v:g}"     # the torso loop batches every policy at once
             print(f"  {kind}{at} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
 
-    compare = getattr(args, "compare_policies", None)
     if compare is None:
         results = metrics.evaluate_laws(controller_laws(lib, kinds), lib.policies, spec, progress=progress)
     else:
