@@ -201,13 +201,17 @@ def format_report(flat, terrain, names, rows, settle, walks, speed, design, figu
           "## Fig. 6 schedule on flat ground (steps to settle)", ""]
     for name, tab in zip(names, settle):
         L += [f"`{name}`:", "", format_settle_table(tab), ""]
+    most = max(max(max(v) for v in w.values()) for w in walks.values())
     L += [f"## Steps before a fall on seeded random ground at {speed:.3f} m/s", "",
           "From standing, on the 1 ms simulator, `Terrain.random(a, seed)`, the policy nearest to the "
-          f"command (the controller's `speed_mode:=nearest`), at most {max(max(max(v) for v in w.values()) for w in walks.values())} steps:", "",
+          f"command (the controller's `speed_mode:=nearest`), at most {most} steps:", "",
           "| a (mm) | " + " | ".join(f"{n}: steps per seed (total)" for n in names) + " |",
           "|---:|" + "---|" * len(names)]
     amps = list(next(iter(walks.values())))
     for a in amps:
         L.append(f"| {a * 1000:.0f} | " + " | ".join(f"{' '.join(str(s) for s in walks[n][a])} ({sum(walks[n][a])})"
                                                     for n in names) + " |")
+    L += ["", "Pushes, noise, mismatch, basins and the terrain limit of every speed, both sets side by side: "
+          "`docs/robustness_planar_terrain.md` (`walker_dp robustness --model planar --controllers dp "
+          "--compare-policies policies/planar_terrain`)."]
     return "\n".join(L) + "\n"

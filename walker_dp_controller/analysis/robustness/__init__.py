@@ -113,10 +113,10 @@ def run_command(args) -> int:
             got = metrics.evaluate_laws(controller_laws(library, kinds), library.policies, spec, progress=progress)
             results.update({f"{k}@{name}": r for k, r in got.items()})
     written = metrics.write_figures(results, spec, out.parent / "figures", stem)
+    first = args.policies or f"policies/{check_model(args.model).policy_dir}"
     command = (f"walker_dp robustness --model {args.model}"
                + ("" if kinds == list(metrics.CONTROLLERS) else f" --controllers {','.join(kinds)}")
-               + ("" if compare is None else f" --policies {args.policies or 'policies/' + check_model(args.model).policy_dir}"
-                  f" --compare-policies {compare}")
+               + ("" if compare is None else f" --policies {first} --compare-policies {compare}")
                + (" --quick" if args.quick else ""))
     text = metrics.format_report(results, spec, time.perf_counter() - t0, command, stem)
     return write_report(out, text, written)
