@@ -222,7 +222,7 @@ def test_robustness_reports_two_sets_side_by_side(tmp_path):
                   "--compare-policies", str(terrain_dir), "--quick", "--quiet", "--out", str(out))
     assert r.returncode == 0, r.stderr
     text = out.read_text()
-    assert "`dp@flat`" in text and "`dp@rough`" in text and "of the set `rough`" in text
+    assert "`dp@flat`" in text and "`dp@rough`" in text and "of the set `rough`" in text and "side by side" in text
     assert "| dp@flat (mm; fails by) | dp@rough (mm; fails by) |" in text
     assert (tmp_path / "rep" / "figures" / "robustness_rough_terrain.png").exists()
     assert "figures/robustness_rough_terrain.png" in text

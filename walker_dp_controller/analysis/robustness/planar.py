@@ -356,6 +356,12 @@ def evaluate_laws(laws: dict, tables, spec: RobustnessSpec = RobustnessSpec(), p
     return out
 
 
+#: The note of a report comparing two policy sets (``walker_dp robustness --compare-policies``).
+COMPARED = (" Two policy sets side by side, paired by design velocity v: the lead columns (speed, x*, step "
+            "angle, clearance, energy climb) and the slow-walking finding are the first set's; each set's "
+            "policy starts at its own equilibrium (both sets' equilibria: `docs/terrain_design.md`).")
+
+
 def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: str,
                   stem: str = "robustness") -> str:
     """Markdown report of :func:`evaluate_library`'s results (figures ``figures/<stem>_*.png``)."""
@@ -369,7 +375,7 @@ def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: 
         "`walker_sim/perturbations.py`). The torso and roll walkers have their own reports "
         "(`docs/robustness_torso.md`, `docs/robustness_roll.md`).", "")
     add(rep.controllers_text(kinds) + " Each row is one policy (one speed), started at its own equilibrium TOP "
-        "pitch rate x*.", "")
+        "pitch rate x*." + (COMPARED if "@" in kinds[0] else ""), "")
     rep.findings(findings(results, spec))
     rep.section("Protocol")
     add(f"* Tolerance: within {spec.tol} rad/s of x*.")
