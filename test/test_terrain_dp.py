@@ -82,6 +82,15 @@ def test_the_bellman_update_is_the_mean_over_the_one_sample_tables(flat):
     assert np.allclose(evaluate_policy(sto, c, pi, OPTS), q_values(sto, c, Vs, OPTS)[rows, pi], rtol=1e-9)
 
 
+def test_value_and_policy_iteration_agree_on_a_stochastic_table():
+    pr = PlanarProblem(grid=SMALL, terrain=TerrainDesign(0.02, 3))
+    table = pr.build_table()
+    cost = pr.cost(pr.cost_terms(table), 2.0)
+    Vp, pp, _ = solve(table, cost, SolverOptions())
+    Vv, pv, _ = solve(table, cost, SolverOptions(method="value_iteration", tol=1e-10))
+    assert np.array_equal(pp, pv) and np.allclose(Vp, Vv, rtol=1e-7)
+
+
 def test_rough_ground_makes_the_policy_keep_more_energy_in_reserve(flat):
     """At a slow speed a step up the TOP energy cannot climb is a fall: the terrain design walks faster."""
     pr, det = flat
