@@ -29,6 +29,7 @@ from types import ModuleType
 
 from ...cli_support import CliError, check_model, load_library, write_report
 from ...control_laws import CONTROLLER_TYPES
+from ...paths import default_policy_dir
 from .core import controller_laws
 
 
@@ -54,6 +55,11 @@ def report_stem(model: str) -> str:
     return metrics_module(model).REPORT_STEM.format(policy_dir=check_model(model).policy_dir)
 
 
+def set_name(model: str, policies) -> str:
+    """The label of a policy set in a comparison: its folder's name (the shipped one's without ``policies``)."""
+    return Path(policies or default_policy_dir(model)).resolve().name
+
+
 def _controllers(model: str, metrics: ModuleType, given) -> list:
     text = ",".join(metrics.CONTROLLERS) if given is None else given
     kinds = [k.strip() for k in text.split(",") if k.strip()]
@@ -68,7 +74,10 @@ def run_command(args) -> int:
     ``args``: ``model``, ``policies`` (None: the shipped ones), ``out`` (None:
     :func:`default_out`), ``controllers`` (comma-separated controller types;
     None: the walker's ``CONTROLLERS``),
-    ``quick``, ``no_sim_check``, ``quiet``.  Bad input raises CliError.
+    ``quick``, ``no_sim_check``, ``quiet`` and ``compare_policies`` (None, or
+    a second policy folder: every controller runs on both sets, labelled
+    ``<controller>@<folder name>``, side by side in one report).  Bad input
+    raises CliError.
     """
     metrics = metrics_module(args.model)
     kinds = _controllers(args.model, metrics, args.controllers)
@@ -76,8 +85,12 @@ def run_command(args) -> int:
     spec = metrics.Spec.quick() if args.quick else metrics.Spec()
     if args.no_sim_check:
         spec = spec.without_sim_check()
+    compare = getattr(args, "compare_policies", None)
     stem = report_stem(args.model)
-    out = Path(args.out) if args.out is not None else default_out(args.model)
+    if compare is not None:   # its own report and figure names: robustness_<second set>
+        stem = f"{stem}_{set_name(args.model, compare)}"
+    out = Path(args.out) if args.out is not None else (default_out(args.model) if compare is None
+                                                       else Path("docs") / f"{stem}.md")
     t0 = time.perf_counter()
 
     def progress(kind, v):
@@ -85,10 +98,25 @@ def run_command(args) -> int:
             at = "" if v is None else f" v={v:g}"     # the torso loop batches every policy at once
             print(f"  {kind}{at} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
 
-    results = metrics.evaluate_laws(controller_laws(lib, kinds), lib.policies, spec, progress=progress)
+    if compare is None:
+        results = metrics.evaluate_laws(controller_laws(lib, kinds), lib.policies, spec, progress=progress)
+    else:
+        results = {}
+        sets = [(args.policies, lib), (compare, load_library(args.model, compare))]
+        names = [set_name(args.model, d) for d, _ in sets]
+        if names[0] == names[1]:
+            raise CliError(f"--compare-policies names the same set as --policies ({names[0]}); give another folder")
+        if len(sets[1][1].policies) != len(lib.policies):
+            raise CliError(f"--compare-policies: {names[1]} has {len(sets[1][1].policies)} policies, "
+                           f"{names[0]} {len(lib.policies)}; the report pairs them by design velocity")
+        for name, (_, library) in zip(names, sets):
+            got = metrics.evaluate_laws(controller_laws(library, kinds), library.policies, spec, progress=progress)
+            results.update({f"{k}@{name}": r for k, r in got.items()})
     written = metrics.write_figures(results, spec, out.parent / "figures", stem)
+    first = args.policies or f"policies/{check_model(args.model).policy_dir}"
     command = (f"walker_dp robustness --model {args.model}"
                + ("" if kinds == list(metrics.CONTROLLERS) else f" --controllers {','.join(kinds)}")
+               + ("" if compare is None else f" --policies {first} --compare-policies {compare}")
                + (" --quick" if args.quick else ""))
     text = metrics.format_report(results, spec, time.perf_counter() - t0, command, stem)
     return write_report(out, text, written)

@@ -356,6 +356,12 @@ def evaluate_laws(laws: dict, tables, spec: RobustnessSpec = RobustnessSpec(), p
     return out
 
 
+#: The note of a report comparing two policy sets (``walker_dp robustness --compare-policies``).
+COMPARED = (" Two policy sets side by side, paired by design velocity v: the lead columns (speed, x*, step "
+            "angle, clearance, energy climb) and the slow-walking finding are the first set's; each set's "
+            "policy starts at its own equilibrium (both sets' equilibria: `docs/terrain_design.md`).")
+
+
 def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: str,
                   stem: str = "robustness") -> str:
     """Markdown report of :func:`evaluate_library`'s results (figures ``figures/<stem>_*.png``)."""
@@ -369,7 +375,7 @@ def format_report(results: dict, spec: RobustnessSpec, seconds: float, command: 
         "`walker_sim/perturbations.py`). The torso and roll walkers have their own reports "
         "(`docs/robustness_torso.md`, `docs/robustness_roll.md`).", "")
     add(rep.controllers_text(kinds) + " Each row is one policy (one speed), started at its own equilibrium TOP "
-        "pitch rate x*.", "")
+        "pitch rate x*." + (COMPARED if "@" in kinds[0] else ""), "")
     rep.findings(findings(results, spec))
     rep.section("Protocol")
     add(f"* Tolerance: within {spec.tol} rad/s of x*.")
@@ -507,6 +513,13 @@ def _most(results, attr) -> str:
 
 
 COLORS = {"dp": "C0", "gain_scheduled": "C1", "lqr": "C2"}
+_SECOND = {"dp": "C3", "gain_scheduled": "C4", "lqr": "C5"}     # the second set of a comparison
+
+
+def _color(label: str, first: str) -> str:
+    """A result label's colour: its controller's; ``kind@set`` labels of the second set get their own."""
+    kind, _, where = label.partition("@")
+    return COLORS.get(kind, "k") if not where or where == first else _SECOND.get(kind, "k")
 
 
 def write_figures(results: dict, spec: RobustnessSpec, out_dir, stem: str = "robustness") -> list:
@@ -514,6 +527,7 @@ def write_figures(results: dict, spec: RobustnessSpec, out_dir, stem: str = "rob
     figs = Figures(out_dir)
     plt = figs.plt
     kinds = list(results)
+    first_set = kinds[0].partition("@")[2]
 
     def speeds(k):
         return np.array([r.forward_speed for r in results[k]])
@@ -524,7 +538,7 @@ def write_figures(results: dict, spec: RobustnessSpec, out_dir, stem: str = "rob
     for ax, k in zip(axes[0], kinds):
         for r in results[k]:
             for a, b in r.basin_intervals:
-                ax.plot([max(a - half, 0.0), min(b + half, 3.0)], [r.forward_speed] * 2, color=COLORS.get(k, "k"),
+                ax.plot([max(a - half, 0.0), min(b + half, 3.0)], [r.forward_speed] * 2, color=_color(k, first_set),
                         lw=4, solid_capstyle="butt")
             ax.plot(r.x_star, r.forward_speed, "k|", ms=9)
         ax.set_xlim(0, 3)
@@ -536,7 +550,7 @@ def write_figures(results: dict, spec: RobustnessSpec, out_dir, stem: str = "rob
     figs.save(fig, f"{stem}_basin.png")
 
     def series(label, fn, style):
-        return [(speeds(k), [fn(r) for r in results[k]], style, f"{k} {label}".strip(), COLORS.get(k, "k"))
+        return [(speeds(k), [fn(r) for r in results[k]], style, f"{k} {label}".strip(), _color(k, first_set))
                 for k in kinds]
 
     figs.lines(f"{stem}_push.png", "largest push recovered (N s)",
@@ -547,14 +561,14 @@ def write_figures(results: dict, spec: RobustnessSpec, out_dir, stem: str = "rob
     figs.lines(f"{stem}_terrain.png", "terrain amplitude a (mm)",
                f"Random terrain (height change per step in [-a, a]) walked {spec.terrain_steps} steps, "
                f"{spec.seeds} seeds",
-               [(speeds(k), [r.terrain * 1000 for r in results[k]], "o-", k, COLORS.get(k, "k")) for k in kinds]
+               [(speeds(k), [r.terrain * 1000 for r in results[k]], "o-", k, _color(k, first_set)) for k in kinds]
                + [([r.forward_speed for r in first], [r.clearance * 1000 for r in first], "k:",
                    "clearance l(1 - cos phi*) at x*", None)])
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
     for k in kinds:
         s = speeds(k)
-        c = COLORS.get(k, "k")
+        c = _color(k, first_set)
         axes[0].fill_between(s, [r.mass[0] for r in results[k]], [r.mass[1] for r in results[k]], color=c,
                              alpha=0.25, label=k)
         axes[1].fill_between(s, [r.leg_length[0] for r in results[k]], [r.leg_length[1] for r in results[k]],
