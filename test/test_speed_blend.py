@@ -60,7 +60,7 @@ def test_transitions_between_any_two_speeds_never_fall(lib):
     assert all(r["steps_to_settle"] is not None for r in rows[1:])
 
 
-@pytest.mark.parametrize("model", ["torso", "torso-vertical", "roll"])
+@pytest.mark.parametrize("model", ["torso", "torso-vertical", "roll", "leg_mass"])
 def test_blend_tracks_speeds_between_the_policies_of_every_walker(model):
     """speed_mode blend on the walker's own equilibrium: within 3 % of the command on the step map
     and in the 1 ms simulator (the hip's speed once settled), at speeds that are no policy's."""

@@ -210,6 +210,13 @@ def equilibria(policies, p: LegMassParams = LegMassParams(), n_iter: int = 150, 
     stable.  Returns per policy the planar keys plus ``swing_angle``,
     ``swing_rate``, ``hip_work`` (J per step), ``hip_work_per_m`` (J/m),
     ``spectral_radius``, ``stable``, ``residual`` and ``converged``.
+
+    ``forward_speed`` is the hip's: the step length at touchdown over the
+    step time (what the 1 ms simulator's hip covers, and what a commanded
+    speed is matched to); the swing leg lags the servo's target, so the feet
+    land a little short of the step angle and this is 1-2.5 % below
+    ``cost_speed``, the cost's estimate ``2 l sin(phi/2) / T`` of equation (3).
+    ``step_length`` (m) and ``hip_work_per_m`` use the landed step.
     """
     pols = list(policies)
     n = len(pols)
@@ -240,11 +247,12 @@ def equilibria(policies, p: LegMassParams = LegMassParams(), n_iter: int = 150, 
     out = []
     for i, pol in enumerate(pols):
         T = float(r.step_time[i])
-        length = 2.0 * p.leg_length * np.sin(0.5 * phi[i])    # the cost's step length, 2 l sin(phi/2)
+        length = float(r.step_length[i])     # the feet at touchdown: the hip's distance from TOP to TOP
         rho = float(np.max(np.abs(np.linalg.eigvals(J[i])))) if np.all(np.isfinite(J[i])) else float("nan")
         resid = float(np.max(np.abs(nx[i] - x[i])))
         out.append({"top_pitch_rate": float(x[i, 0]), "step_angle": float(phi[i]), "ankle_torque": float(tau[i]),
-                    "step_time": T, "forward_speed": float(costs.step_speed(phi[i], T, p.leg_length)),
+                    "step_time": T, "forward_speed": length / T,
+                    "cost_speed": float(costs.step_speed(phi[i], T, p.leg_length)), "step_length": length,
                     "swing_angle": float(x[i, 1]), "swing_rate": float(x[i, 2]),
                     "hip_work": float(r.hip_work[i]), "hip_work_per_m": float(r.hip_work[i] / length),
                     "spectral_radius": rho, "stable": bool(rho < 1.0), "residual": resid,

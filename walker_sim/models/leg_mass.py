@@ -156,6 +156,8 @@ class LegMassStepResult(NamedTuple):
     step_time: np.ndarray         # s from TOP to TOP (nan where failed)
     hip_work: np.ndarray          # J, integral of |u alpha_rate| over the step (nan where failed)
     reason: np.ndarray            # int8 failure reason, OK = 0
+    step_length: np.ndarray       # m, stance foot to the new stance foot, ``2 l sin(alpha/2)`` at touchdown
+                                  # (the servo may not have reached the step angle: alpha <= phi)
 
     fell = StepResult.fell
 
@@ -414,7 +416,7 @@ def step_map(pitch_rate, swing_angle, swing_rate, step_angle, ankle_torque,
     shape = arrs[0].shape
     w0, a0, r0, phi, tau = (a.ravel() for a in arrs)
     n = w0.size
-    out = [np.full(n, np.nan) for _ in range(5)]
+    out = [np.full(n, np.nan) for _ in range(6)]
     reason = np.full(n, INVALID, dtype=np.int8)
     iv = np.nonzero(_valid(w0, a0, r0, phi, tau, p))[0]
     for lo in range(0, iv.size, chunk):
@@ -431,9 +433,10 @@ def step_map(pitch_rate, swing_angle, swing_rate, step_angle, ankle_torque,
         reason[i[ok]] = np.where(r2 == -1, OK, r2)
         good = ok[r2 == -1]
         sub = r2 == -1
-        for o, v in zip(out, (om2[sub], al2[sub], ar2[sub], t1[good] + t2[sub], w1[good] + w2[sub])):
+        length = p.leg_length * (np.sin(th[good]) - np.sin(th[good] - al[good]))   # the feet at touchdown
+        for o, v in zip(out, (om2[sub], al2[sub], ar2[sub], t1[good] + t2[sub], w1[good] + w2[sub], length)):
             o[i[good]] = v
-    return LegMassStepResult(*(o.reshape(shape) for o in out), reason.reshape(shape))
+    return LegMassStepResult(*(o.reshape(shape) for o in out[:5]), reason.reshape(shape), out[5].reshape(shape))
 
 
 # --- the 1 ms simulator's hooks -------------------------------------------------
