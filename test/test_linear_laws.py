@@ -49,10 +49,10 @@ def test_unknown_law_is_refused(lib):
 
 @pytest.fixture(scope="module")
 def libs():
-    return {m: PolicyLibrary.load(default_policy_dir(m)) for m in ("torso", "torso-vertical", "roll")}
+    return {m: PolicyLibrary.load(default_policy_dir(m)) for m in ("torso", "torso-vertical", "roll", "leg_mass")}
 
 
-@pytest.mark.parametrize("model", ["torso", "torso-vertical", "roll"])
+@pytest.mark.parametrize("model", ["torso", "torso-vertical", "roll", "leg_mass"])
 def test_linear_laws_of_every_walker_keep_the_equilibrium_and_are_stable(libs, model):
     """K is actions x states; the law acts like the table at the equilibrium; the closed loop of the
     walker's own step map is contracting there and returns from a perturbed TOP state.  Both law
@@ -98,7 +98,7 @@ def test_roll_laws_place_the_foot_towards_the_fall(libs):
         assert np.all(np.abs(law.K[[0, 2], 1:]) < 1e-6)      # no pitch response to roll (mirror symmetry)
 
 
-@pytest.mark.parametrize("model", ["torso", "roll"])
+@pytest.mark.parametrize("model", ["torso", "roll", "leg_mass"])
 def test_compare_covers_every_walker_and_controller_type(libs, model):
     """walker_dp compare's scenarios on a two-policy library of the walker (coarse basin, short runs)."""
     from walker_dp_controller.analysis.compare import compare, format_comparison

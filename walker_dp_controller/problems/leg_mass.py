@@ -172,6 +172,11 @@ class LegMassProblem(Problem):
     def equilibria(self, policies, table, solved) -> list:
         return equilibria(policies, self.params)
 
+    def fixed_point(self, eq: dict) -> tuple:
+        """(x*, u*): the equilibrium's TOP state is (``top_pitch_rate``, ``swing_angle``, ``swing_rate``)."""
+        return (np.array([eq["top_pitch_rate"], eq["swing_angle"], eq["swing_rate"]], dtype=float),
+                np.array([eq[n] for n in self.action_names], dtype=float))
+
 
 def problem(name: str = MODEL, **kwargs) -> LegMassProblem:
     """The leg-mass problem (``name`` is the registry name, ``leg_mass``)."""
