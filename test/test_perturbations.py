@@ -260,7 +260,7 @@ def test_a_push_at_an_exact_time_inside_a_tick():
     probe.set_action(0.5, 0.2)
     while probe.time + probe.params.dt <= t_push:
         probe.advance()
-    th_p = rk4(probe.hooks.accel(0.2, None), probe.y, t_push - probe.time)[0]
+    th_p = rk4(probe.hooks.accel(0.2, 0.5, None), probe.y, t_push - probe.time)[0]
     r = pert.perturbed_step_map(1.0, 0.5, 0.2, push=0.25, push_phase=th_p / 0.25)
     assert ev.pitch_rate == pytest.approx(float(r.next_pitch_rate), abs=1e-9)
 

@@ -89,13 +89,13 @@ def test_the_planar_hooks_integrate_the_models_stance_accel():
     p = planar.PlanarParams(mass=1.3, leg_length=0.9)
     rng = np.random.default_rng(3)
     for th, tau in rng.uniform([-1.0, -1.0], [1.0, 1.0], (50, 2)):
-        acc = planar.PlanarHooks(p).accel(float(tau), None)
+        acc = planar.PlanarHooks(p).accel(float(tau), 0.3, None)
         assert acc((th, 0.0, 0.3, 0.0)) == (planar.stance_accel(math.sin(th), tau, p), 0.0)
-    t = torso.TorsoHooks(torso.TorsoParams()).accel(0.2, 0.1)
+    t = torso.TorsoHooks(torso.TorsoParams()).accel(0.2, 0.3, 0.1)
     y = (0.1, -0.05, 0.8, 0.3)
     ref = torso.stance_acceleration(y[0], y[1], y[2], y[3], 0.2, 0.1)
     np.testing.assert_allclose(t(y), ref, rtol=0, atol=1e-15)
-    r = roll.RollHooks(roll.RollParams()).accel(0.2, 0.0)
+    r = roll.RollHooks(roll.RollParams()).accel(0.2, 0.3, 0.0)
     np.testing.assert_allclose(r(y), roll.stance_acceleration(*y, 0.2), rtol=0, atol=1e-15)
 
 
@@ -104,8 +104,8 @@ class _SlowPlanarHooks(planar.PlanarHooks):
 
     title = "the damped walker"
 
-    def accel(self, tau, action):
-        base = super().accel(tau, action)
+    def accel(self, tau, step_angle, action):
+        base = super().accel(tau, step_angle, action)
 
         def acc(y):
             a, b = base(y)

@@ -55,7 +55,7 @@ def test_any_initial_roll_grows_under_every_ankle_torque(law):
     momentum = [0.0]
     for _ in range(1500):                           # 1.5 s
         tau = torque(y[0], y[2])
-        y = rk4(hooks.accel(tau, 0.0), y, p.dt)
+        y = rk4(hooks.accel(tau, 0.3, 0.0), y, p.dt)
         L = p.inertia * math.cos(y[0]) ** 2 * y[3]
         assert L >= momentum[-1] - 1e-12            # dL/dt = m g l cos(theta) sin(phi) > 0
         momentum.append(L)

@@ -230,7 +230,7 @@ class Simulator:
 
     def _drive(self) -> None:
         """The stance dynamics under the action in force."""
-        self._acc = self.hooks.accel(self.ankle_torque, self._action)
+        self._acc = self.hooks.accel(self.ankle_torque, self.step_angle, self._action)
 
     @property
     def time(self) -> float:

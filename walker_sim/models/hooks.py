@@ -115,8 +115,13 @@ class SimulatorHooks:
         """The third action from set_action's arguments beyond (phi, tau), validated (ValueError)."""
         return None
 
-    def accel(self, tau: float, action) -> Callable:
-        """``acc(y) -> (theta'', x'')`` of the stance dynamics for ankle torque ``tau`` and the action."""
+    def accel(self, tau: float, step_angle: float, action) -> Callable:
+        """``acc(y) -> (theta'', x'')`` of the stance dynamics under the step command in force.
+
+        ``tau``: the ankle torque (N m), ``step_angle``: the commanded step
+        angle (rad; a hip servo's target, unused by walkers whose swing leg
+        is placed at touchdown), ``action``: the third action (None: none).
+        """
         raise NotImplementedError
 
     # -- hybrid dynamics ---------------------------------------------------------

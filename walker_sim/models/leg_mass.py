@@ -473,8 +473,7 @@ class LegMassHooks(SimulatorHooks):
     """The compass gait with leg mass in the 1 ms simulator core: x = alpha, the swing leg's hip angle.
 
     The hip servo's target is the step angle in force, which the core hands
-    to :meth:`touchdown` at the start of every step (before integrating it);
-    the acceleration reads it from there.
+    to :meth:`accel` with the ankle torque.
     """
 
     params_type = LegMassParams
@@ -483,10 +482,6 @@ class LegMassHooks(SimulatorHooks):
     top_name = "last_top_swing"
     reasons = REASONS
 
-    def __init__(self, p):
-        super().__init__(p)
-        self.target = math.nan        # rad, the servo's target: the step angle of the current step
-
     def initial(self, swing_angle: float | None = None, swing_rate: float = 0.0):
         """The swing leg at hip angle ``swing_angle`` (rad, default ``standing_swing_angle``) and rate at TOP 0."""
         p = self.p
@@ -494,16 +489,15 @@ class LegMassHooks(SimulatorHooks):
         return (within("initial swing angle", swing_angle, p.max_swing_angle, "rad"),
                 within("initial swing rate", swing_rate, p.max_swing_rate, "rad/s"), None)
 
-    def accel(self, tau, action):
+    def accel(self, tau, step_angle, action):
         p, sin, cos = self.p, math.sin, math.cos
 
         def acc(y):
             th, al, om, ar = y
-            return stance_accel(sin(th), cos(th), sin(al), cos(al), al, om, ar, tau, self.target, p)
+            return stance_accel(sin(th), cos(th), sin(al), cos(al), al, om, ar, tau, step_angle, p)
         return acc
 
     def touchdown(self, sim) -> Touchdown:
-        self.target = sim.step_angle
         return Touchdown(0.5 * sim.step_angle, _SwingGuard(sim.alpha - 2.0 * sim.theta > 0.0), _guard_rate)
 
     def impact(self, sim, y, td):

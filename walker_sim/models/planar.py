@@ -320,7 +320,7 @@ class PlanarHooks(SimulatorHooks):
     terrain = True
     reasons = TERRAIN_REASONS
 
-    def accel(self, tau, action):
+    def accel(self, tau, step_angle, action):
         """:func:`stance_accel` with its constants bound (the same operations; a test checks it)."""
         p, sin = self.p, math.sin
         mgl, inertia = p.mass * p.gravity * p.leg_length, p.inertia

@@ -676,7 +676,7 @@ class RollHooks(SimulatorHooks):
         m = self.p.max_step_roll
         return max(-m, min(m, within("step_roll", step_roll, m, "rad", 1e-9)))
 
-    def accel(self, tau, action):
+    def accel(self, tau, step_angle, action):
         p, sin, cos = self.p, math.sin, math.cos
 
         def acc(y):

@@ -729,7 +729,7 @@ class TorsoHooks(SimulatorHooks):
     def action(self, torso_target: float = 0.0):
         return within("torso_target", torso_target, self.p.max_torso_angle, "rad")
 
-    def accel(self, tau, psi_d):
+    def accel(self, tau, step_angle, psi_d):
         p, sin, cos = self.p, math.sin, math.cos
 
         def acc(y):
