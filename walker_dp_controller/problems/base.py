@@ -246,10 +246,20 @@ class Problem:
         result's ``next_<state name>``; the walker's own step-map defaults
         (the torso at rest at TOP) hold.
         """
+        nxt, t, reason = self.step_result(states, actions)
+        return nxt, t, reason != 0
+
+    def step_result(self, states, actions, params=None):
+        """:meth:`return_step` with the model's failure reason codes (0 = ok) in place of ``fell``.
+
+        ``params``: the simulated walker (default: the problem's own), e.g. a
+        mismatched one (``walker_dp robustness``).
+        """
         model = walkers.get(self.model).model_module()
         r = model.step_map(*np.moveaxis(np.asarray(states, dtype=float), -1, 0),
-                           *np.moveaxis(np.asarray(actions, dtype=float), -1, 0), self.params)
-        return np.stack([getattr(r, "next_" + n) for n in self.state_names], axis=-1), r.step_time, r.fell
+                           *np.moveaxis(np.asarray(actions, dtype=float), -1, 0),
+                           self.params if params is None else params)
+        return np.stack([getattr(r, "next_" + n) for n in self.state_names], axis=-1), r.step_time, r.reason
 
     def fixed_point(self, eq: dict) -> tuple:
         """(x*, u*) of an equilibrium dict: its TOP state and actions as arrays, in table order.

@@ -4,7 +4,9 @@ One scaffold (:mod:`.core`: spec, threshold scans, 1 ms loops, report
 writer, figures) and one metrics module per simulated body, found through
 the registry: walker ``name`` runs on body ``walkers.body_of(name)``, whose
 metrics are :mod:`walker_dp_controller.analysis.robustness.<body>`
-(:mod:`.planar`, :mod:`.torso`, :mod:`.roll`).  Walkers sharing a body share
+(:mod:`.planar`, :mod:`.torso`, :mod:`.roll`), unless the walker's problem
+module names generic metrics in ``ROBUSTNESS`` (:mod:`.stepmap`: any walker
+with a step map, e.g. the walker with leg mass).  Walkers sharing a body share
 its metrics and differ by their policy folder (``torso-vertical``: the torso
 metrics on ``policies/torso_vertical``, its own report and figure names).
 
@@ -33,8 +35,17 @@ from .core import controller_laws
 
 
 def metrics_module(model: str) -> ModuleType:
-    """The robustness metrics of walker ``model`` (its body's module); CliError if it has none."""
+    """The robustness metrics of walker ``model``; CliError if it has none.
+
+    The problem module's ``ROBUSTNESS`` (a dotted module path, e.g. the
+    generic :mod:`.stepmap` metrics on the walker's own step map and 1 ms
+    simulator) where it names one, else its body's module here.
+    """
     walker = check_model(model)
+    from ...problems import module_of
+    named = getattr(module_of(model), "ROBUSTNESS", None)
+    if named:
+        return importlib.import_module(named)
     try:
         return importlib.import_module(f"{__name__}.{walker.body}")
     except ModuleNotFoundError as e:
