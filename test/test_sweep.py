@@ -117,7 +117,7 @@ def test_bad_spec_is_refused_with_a_clear_message(change, message):
 
 def test_sweepable_models_come_from_the_walker_registry():
     from walker_sim import walkers
-    assert list(sweep.SWEEP_MODELS) == [w for w in walkers.names() if walkers.body_of(w) in sweep.SWEEP_BODIES]
+    assert list(sweep.SWEEP_MODELS) == [w for w in walkers.names() if hasattr(module_of(w), "sweep_model")]
     assert "planar" in sweep.SWEEP_MODELS and sweep.get_model("planar").name == "planar"
     for name in walkers.names():   # a registered walker without a sweep is refused like an unknown model
         if name not in sweep.SWEEP_MODELS:

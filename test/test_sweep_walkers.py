@@ -1,9 +1,9 @@
-"""`walker_dp sweep` for the torso and roll walkers: the shipped tiny specs end to end through the
-CLI (sweep with 1 worker, then sweep-report), the walkers' own metric columns and values, and
+"""`walker_dp sweep` for the torso, roll and leg-mass walkers: the shipped tiny specs end to end through
+the CLI (sweep with 1 worker, then sweep-report), the walkers' own metric columns and values, and
 their settings' errors.
 
-The two sweeps (sweeps/torso_tiny.yaml, sweeps/roll_tiny.yaml: 2 cells x 3 velocities each on
-coarse grids) run as two `walker_dp sweep` processes at once, once for the module.
+The three sweeps (sweeps/torso_tiny.yaml, sweeps/roll_tiny.yaml, sweeps/leg_mass_tiny.yaml: 2 cells x
+3 velocities each on coarse grids) run as three `walker_dp sweep` processes at once, once for the module.
 """
 from __future__ import annotations
 
@@ -23,7 +23,8 @@ from walker_dp_controller.sweep import SweepError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 WALKER_DP = Path(sys.executable).with_name("walker_dp")
-SPECS = {"torso": ROOT / "sweeps" / "torso_tiny.yaml", "roll": ROOT / "sweeps" / "roll_tiny.yaml"}
+SPECS = {"torso": ROOT / "sweeps" / "torso_tiny.yaml", "roll": ROOT / "sweeps" / "roll_tiny.yaml",
+         "leg_mass": ROOT / "sweeps" / "leg_mass_tiny.yaml"}
 ENV = dict(os.environ, MPLBACKEND="Agg")
 
 
@@ -47,10 +48,10 @@ def run_both(commands: dict, timeout: float) -> dict:
 
 @pytest.fixture(scope="module")
 def swept(tmp_path_factory):
-    """{model: (out dir, sweep stdout, report stdout)}: both tiny sweeps and their reports, via the CLI."""
+    """{model: (out dir, sweep stdout, report stdout)}: the tiny sweeps and their reports, via the CLI."""
     base = tmp_path_factory.mktemp("walker_sweeps")
     ran = run_both({m: ["sweep", "--model", m, "--spec", str(spec), "--out", str(base / m), "--workers", "1",
-                        "--quiet"] for m, spec in SPECS.items()}, timeout=300)
+                        "--quiet"] for m, spec in SPECS.items()}, timeout=420)
     reports = run_both({m: ["sweep-report", str(base / m)] for m in SPECS}, timeout=120)
     return {m: (base / m, ran[m], reports[m]) for m in SPECS}
 
@@ -87,9 +88,15 @@ def check_common(model, out_dir, sweep_stdout, report_stdout):
                 assert math.isfinite(num(r, k)), (k, r[k])
             assert 0.2 < num(r, "top_pitch_rate") < 3.0 and 0.2 < num(r, "step_time") < 1.5
             assert 0.0 < num(r, "step_angle") < 1.0 and abs(num(r, "ankle_torque")) <= 1.0 + 1e-12
-            # the equilibrium's speed is its step length over its step time
+            # the equilibrium's speed is its step length over its step time: 2 l sin(phi/2) where the
+            # swing foot lands at the step angle, the landed step where a hip servo lags it (leg_mass)
             phi, T = num(r, "step_angle"), num(r, "step_time")
-            assert num(r, "forward_speed") == pytest.approx(2 * math.sin(phi / 2) / T, rel=1e-9)
+            if "cost_speed" in r:
+                assert num(r, "cost_speed") == pytest.approx(2 * math.sin(phi / 2) / T, rel=1e-9)
+                assert num(r, "forward_speed") == pytest.approx(num(r, "step_length") / T, rel=1e-9)
+                assert 0.95 * num(r, "cost_speed") < num(r, "forward_speed") < num(r, "cost_speed")
+            else:
+                assert num(r, "forward_speed") == pytest.approx(2 * math.sin(phi / 2) / T, rel=1e-9)
             assert num(r, "energy_per_metre") == pytest.approx(abs(num(r, "ankle_torque")) * phi
                                                                / (2 * math.sin(phi / 2)))
             # on a cycle exactly when the walk's last TOP rates spread over more than the tolerance
@@ -105,7 +112,7 @@ def check_common(model, out_dir, sweep_stdout, report_stdout):
         assert num(c, "schedule_energy_per_metre") > 0
         assert num(c, "schedule_distance") > 0.5 * spec["schedule"]["hold"] * len(spec["schedule"]["velocities"])
     paper = [cr for cr in by_cell.values() if all(num(cr[0], k) == x for k, x in m.defaults().items()
-                                                   if m.settings[k].group == "weights")]
+                                                   if m.settings[k].group in ("weights", "params"))]
     assert len(paper) == 1 and paper[0][0]["falls"] == "0" and paper[0][0]["schedule_fell"] == "0"
     # the report: the paper's cell, the walker's own columns, the figures
     assert "(paper)" in report_stdout and f"Sweep summary: {model} walker" in report_stdout
@@ -144,6 +151,19 @@ def test_roll_sweep_end_to_end(swept):
                                                                     for r in cell_rows)
     top = {num(cr[0], "swing"): num(cr[0], "speed_max") for cr in by_cell.values()}
     assert top[0.5] > top[1.0]    # a lighter swing penalty lets the fastest policy step faster
+
+
+def test_leg_mass_sweep_end_to_end(swept):
+    by_cell = check_common("leg_mass", *swept["leg_mass"])
+    for cell_rows in by_cell.values():
+        for r in cell_rows:
+            # the swing leg at TOP is on the table's state range, and the servo does work
+            assert 0.0 <= num(r, "top_swing_angle") <= 0.9 and 0.0 <= num(r, "top_swing_rate") <= 3.0
+            assert num(r, "hip_work_per_m") > 0.0
+        assert num(cell_rows[0], "hip_work_per_m_max") == max(num(r, "hip_work_per_m") for r in cell_rows)
+    rows = {num(cr[0], "leg_mass"): cr for cr in by_cell.values()}
+    # a heavier leg is swung by the same servo gain more slowly: it is still swinging at the fast TOP
+    assert num(rows[0.2][-1], "top_swing_rate") > num(rows[0.1][-1], "top_swing_rate") + 0.2
 
 
 def test_bad_setting_name_exits_2_with_the_reason(tmp_path):
@@ -187,7 +207,7 @@ def test_torso_and_roll_models_defaults_and_schedules():
     from walker_dp_controller.analysis.compare import LONG_HOLD
     from walker_dp_controller.closed_loop import FIG6_SCHEDULE
     from walker_dp_controller.problems import module_of
-    assert list(sweep.SWEEP_MODELS)[:4] == ["planar", "torso", "torso-vertical", "roll"]
+    assert list(sweep.SWEEP_MODELS) == ["planar", "torso", "torso-vertical", "roll", "leg_mass"]
     for name in ("torso", "torso-vertical", "roll"):
         m = sweep.get_model(name)
         d = m.defaults()

@@ -7,22 +7,23 @@ per desired velocity) followed by metrics, with the cells run as independent
 ``dask.distributed`` tasks on an embedded :class:`~distributed.LocalCluster`
 or on a user's scheduler.
 
-A spec (YAML: ``sweeps/tiny.yaml``, ``sweeps/torso_tiny.yaml``, ``sweeps/roll_tiny.yaml``, every
-key explained in ``docs/sweep.md``) names the ``model`` (a walker of ``SWEEP_MODELS``: planar,
-torso, torso-vertical, roll), the ``velocities`` v solved in every cell, the closed-loop
-``schedule`` (its ``velocities``, each one of those, and ``hold``; default: the walker's own,
-:attr:`SweepModel.schedule`), the settings held ``fixed`` and those swept as ``axes`` (the cells
-are their product), the ``solver`` (``discount``, ``method``) and the ``metrics`` (default:
-equilibria, settle, energy, falls).
+A spec (YAML: ``sweeps/tiny.yaml``, ``sweeps/torso_tiny.yaml``, ``sweeps/roll_tiny.yaml``,
+``sweeps/leg_mass_tiny.yaml``, every key explained in ``docs/sweep.md``) names the ``model`` (a
+walker of ``SWEEP_MODELS``: planar, torso, torso-vertical, roll, leg_mass), the ``velocities`` v
+solved in every cell, the closed-loop ``schedule`` (its ``velocities``, each one of those, and
+``hold``; default: the walker's own, :attr:`SweepModel.schedule`), the settings held ``fixed`` and
+those swept as ``axes`` (the cells are their product), the ``solver`` (``discount``, ``method``)
+and the ``metrics`` (default: equilibria, settle, energy, falls).
 
-Each walker's settings (name, unit, valid range, meaning) are :data:`PLANAR_SETTINGS`,
-:data:`TORSO_SETTINGS` and :data:`ROLL_SETTINGS`; only ratios of the weights shape a policy, so
-``velocity`` is best held fixed while the others are swept.  The sweepable models are the
-registered walkers (:mod:`walker_sim.walkers`) whose body has a :class:`SweepModel` factory in
-``SWEEP_BODIES``; a metric is a :class:`Metric` of the model's ``metrics`` (it declares its
-columns, so the table header is known before any cell runs).  The metrics are one set of
-functions for every walker: :func:`equilibria_metric` builds a walker's from its state and
-action names, and the closed loop is the walker's schedule loop.
+Each walker's settings (name, unit, valid range, meaning), grid checks and metrics are its
+problem module's ``sweep_model(walker)`` hook, which builds its :class:`SweepModel` from this
+module's pieces (:class:`Setting`, :func:`weight_settings`, :func:`common_metrics`, the checks);
+only ratios of the weights shape a policy, so ``velocity`` is best held fixed while the others are
+swept.  The sweepable models are the registered walkers (:mod:`walker_sim.walkers`) whose problem
+module has that hook (:func:`sweep_models`, also ``SWEEP_MODELS``); a metric is a :class:`Metric`
+of the model's ``metrics`` (it declares its columns, so the table header is known before any cell
+runs).  The metrics are one set of functions for every walker: :func:`equilibria_metric` builds a
+walker's from its state and action names, and the closed loop is the walker's schedule loop.
 
 Engine and results (``DIR/results.csv``, one row per (cell, velocity),
 floats as ``repr``, appended as cells finish and sorted at the end;
@@ -272,7 +273,7 @@ def near_walk_equilibria(problem, policies: dict, walks: dict) -> None:
 
 # --- settings and checks ------------------------------------------------------
 
-def _weights(cost: str, torso: bool = False) -> tuple:
+def weight_settings(cost: str, torso: bool = False) -> tuple:
     """The cost weights of ``cost`` (an equation) as settings; ``torso``: with eq. (5)'s torso weight."""
     out = [Setting("torque", "weights", "torque", "", 0.0, 1e6, description=f"w_torque of {cost} (paper 10)"),
            Setting("swing", "weights", "swing", "", 0.0, 1e6, description=f"w_swing of {cost} (paper 1)"),
@@ -284,12 +285,12 @@ def _weights(cost: str, torso: bool = False) -> tuple:
     return tuple(out)
 
 
-def _limit(name: str, field_: str, hi: float, what: str) -> Setting:
+def limit_setting(name: str, field_: str, hi: float, what: str) -> Setting:
     return Setting(name, "params", field_, "N m" if "torque" in name else "rad", 0.0, hi, lo_open=True,
                    description=what)
 
 
-def _divides(where: str, steps) -> None:
+def check_divides(where: str, steps) -> None:
     """SweepError unless each (name, step, span, what) step divides its span."""
     for name, step, span, what in steps:
         if abs(span / step - round(span / step)) > 1e-6:
@@ -297,49 +298,25 @@ def _divides(where: str, steps) -> None:
                              f"pick a step that does")
 
 
-def _two_or_more(where: str, axes, names: str) -> None:
+def check_two_or_more(where: str, axes, names: str) -> None:
     if min(len(a) for a in axes) < 2:
         raise SweepError(f"{where}: the grid steps leave fewer than 2 values on an axis; use a smaller {names}")
 
 
-def _step_angle_span(where: str, grid, p) -> None:
+def check_step_angle_span(where: str, grid, p) -> None:
     if not 0 < grid.step_angle_min < grid.step_angle_max < p.max_step_angle:
         raise SweepError(f"{where}: the step angles need 0 < step_angle_min < step_angle_max < "
                          f"{p.max_step_angle:g} rad; got {grid.step_angle_min:g} .. {grid.step_angle_max:g}")
 
 
-PLANAR_SETTINGS = {s.name: s for s in (
-    *_weights("eq. (3)"),
-    Setting("mass", "params", "mass", "kg", 0.0, 1e3, lo_open=True, description="hip point mass (paper 1 kg)"),
-    Setting("leg_length", "params", "leg_length", "m", 0.0, 10.0, lo_open=True,
-            description="leg length (paper 1 m)"),
-    _limit("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
-    Setting("n_states", "grid", "n_states", "", 5, 2001, integer=True,
-            description="pitch-rate grid points over [0, 3] rad/s (shipped 301)"),
-    Setting("step_angle_step", "grid", "step_angle_step", "rad", 0.0, 0.25, lo_open=True,
-            description="step-angle resolution (shipped 0.01 rad)"),
-    Setting("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
-            description="ankle-torque resolution (shipped 0.05 N m)"),
-)}
-# settings the planar cost does not use (named so the error can say why)
-PLANAR_UNUSED = {"torso": "the torso weight (eq. 5) does not enter the planar cost (eq. 3); "
-                          "sweep it with a torso model"}
-
-
-def _planar_check(problem, where: str):
-    """The planar grid's action steps must divide their ranges and leave 2 or more values each."""
-    p, grid = problem.params, problem.grid
-    _divides(where, (("step_angle_step", grid.step_angle_step, p.max_step_angle, "the step angles (0, 1) rad"),
-                     ("torque_step", grid.torque_step, 2 * p.max_ankle_torque, "the torques [-limit, limit] N m")))
-    _two_or_more(where, grid.action_axes(p), "step_angle_step / torque_step")
-
-
-def _pitch_rates(shipped: int) -> Setting:
+def pitch_rates_setting(shipped: int) -> Setting:
+    """``n_pitch_rates``: the TOP pitch-rate grid of the walkers whose grid spec names it so."""
     return Setting("n_pitch_rates", "grid", "n_pitch_rates", "", 3, 1001, integer=True,
                    description=f"pitch-rate grid points over [0, 3] rad/s (shipped {shipped})")
 
 
-def _step_angles(lo: float, hi: float, step: float) -> tuple:
+def step_angle_settings(lo: float, hi: float, step: float) -> tuple:
+    """``step_angle_min``, ``step_angle_max``, ``step_angle_step`` of an action grid (the shipped values)."""
     return (Setting("step_angle_min", "grid", "step_angle_min", "rad", 0.0, 1.0, lo_open=True,
                     description=f"smallest step angle of the action grid (shipped {lo:g} rad)"),
             Setting("step_angle_max", "grid", "step_angle_max", "rad", 0.0, 1.0, lo_open=True,
@@ -348,81 +325,9 @@ def _step_angles(lo: float, hi: float, step: float) -> tuple:
                     description=f"step-angle resolution (shipped {step:g} rad)"))
 
 
-TORSO_SETTINGS = {s.name: s for s in (
-    *_weights("eq. (5)", torso=True),
-    Setting("hip_mass", "params", "hip_mass", "kg", 0.0, 100.0, lo_open=True,
-            description="hip point mass (paper 0.5 kg)"),
-    Setting("torso_mass", "params", "torso_mass", "kg", 0.0, 100.0, lo_open=True,
-            description="torso point mass (paper 0.5 kg)"),
-    Setting("torso_length", "params", "torso_length", "m", 0.0, 5.0, lo_open=True,
-            description="hip to torso mass (paper 0.5 m)"),
-    Setting("leg_length", "params", "leg_length", "m", 0.0, 10.0, lo_open=True,
-            description="leg length (paper 1 m)"),
-    _limit("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
-    Setting("torso_kp", "params", "torso_kp", "N m/rad", 0.0, 1e4, lo_open=True,
-            description="P gain of the torso servo (190 N m/rad)"),
-    Setting("torso_kd", "params", "torso_kd", "N m s/rad", 0.0, 1e3,
-            description="D gain of the torso servo (20 N m s/rad)"),
-    _pitch_rates(121),
-    Setting("torso_state_step", "grid", "torso_state_step", "rad", 0.0, 0.7, lo_open=True,
-            description="torso-angle resolution of the TOP state over [-0.2, 0.5] rad (shipped 0.1)"),
-    Setting("torso_target_step", "grid", "torso_target_step", "rad", 0.0, 0.7, lo_open=True,
-            description="torso-target resolution over [-0.2, 0.5] rad (shipped 0.1)"),
-    *_step_angles(0.2, 0.98, 0.04),
-    Setting("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
-            description="ankle-torque resolution (shipped 0.2 N m)"),
-    Setting("refine_levels", "grid", "refine_levels", "", 0, 6, integer=True,
-            description="rounds of the local action search after the grid solve (shipped 3; 0: none)"),
-)}
-
-
-def _torso_check(problem, where: str):
-    """Step angles inside (0, 1) rad; the torque step divides [-limit, limit]; 0 (the upright torso,
-    the walker's start and the vertical target) on both torso axes; 2 or more values per axis."""
-    p, grid = problem.params, problem.grid
-    _step_angle_span(where, grid, p)
-    _divides(where, (("torque_step", grid.torque_step, 2 * p.max_ankle_torque, "the torques [-limit, limit] N m"),
-                     ("torso_state_step", grid.torso_state_step, -grid.torso_lo,
-                      f"the torso angles {grid.torso_lo:g} .. 0 rad: 0, the upright torso, must be on the grid"),
-                     ("torso_target_step", grid.torso_target_step, -grid.torso_lo,
-                      f"the torso targets {grid.torso_lo:g} .. 0 rad: 0, the vertical target, must be on the grid")))
-    phi, tau, psid = grid.action_axes(p, problem.vertical)
-    _two_or_more(where, (phi, tau, grid.state_grid(p).axes[1]) + ((psid,) if not problem.vertical else ()),
-                 "step (step_angle_step, torque_step, torso_state_step, torso_target_step)")
-
-
-ROLL_SETTINGS = {s.name: s for s in (
-    *_weights("eq. (4)"),
-    Setting("mass", "params", "mass", "kg", 0.0, 1e3, lo_open=True, description="hip point mass (paper 1 kg)"),
-    Setting("leg_length", "params", "leg_length", "m", 0.0, 10.0, lo_open=True,
-            description="leg length (paper 1 m)"),
-    _limit("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
-    _limit("step_roll_limit", "max_step_roll", 1.0, "lateral foot placement bound |step roll| (0.5 rad)"),
-    _pitch_rates(31),
-    Setting("roll_step", "grid", "roll_step", "rad", 0.0, 0.25, lo_open=True,
-            description="roll resolution of the TOP state over [-0.25, 0.25] rad (shipped 0.05)"),
-    Setting("roll_rate_step", "grid", "roll_rate_step", "rad/s", 0.0, 0.5, lo_open=True,
-            description="roll-rate resolution of the TOP state over [-0.5, 0.5] rad/s (shipped 0.1)"),
-    *_step_angles(0.2, 0.9, 0.05),
-    Setting("step_roll_step", "grid", "step_roll_step", "rad", 0.0, 1.0, lo_open=True,
-            description="step-roll resolution over [-limit, limit] (shipped 0.05 rad)"),
-    Setting("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
-            description="ankle-torque resolution (shipped 0.25 N m)"),
-)}
-ROLL_UNUSED = {"torso": "the torso weight (eq. 5) does not enter the roll cost (eq. 4); sweep it with a torso model"}
-
-
-def _roll_check(problem, where: str):
-    """Step angles inside (0, 1) rad; the symmetric axes' steps divide their half ranges (0 and both
-    bounds on the grid, as the mirror symmetry of the table needs); 2 or more values per axis."""
-    p, grid = problem.params, problem.grid
-    _step_angle_span(where, grid, p)
-    _divides(where, (("roll_step", grid.roll_step, p.max_roll, f"the rolls 0 .. {p.max_roll:g} rad"),
-                     ("roll_rate_step", grid.roll_rate_step, p.max_roll_rate,
-                      f"the roll rates 0 .. {p.max_roll_rate:g} rad/s"),
-                     ("step_roll_step", grid.step_roll_step, p.max_step_roll, "the step rolls 0 .. limit rad"),
-                     ("torque_step", grid.torque_step, p.max_ankle_torque, "the torques 0 .. limit N m")))
-    _two_or_more(where, grid.action_axes(p), "step_angle_step / step_roll_step / torque_step")
+def settings_table(*settings) -> dict:
+    """{name: Setting} in the given order (a SweepModel's ``settings``)."""
+    return {s.name: s for s in settings}
 
 
 # --- metrics --------------------------------------------------------------------
@@ -556,27 +461,7 @@ def _metric_falls(ctx: CellContext):
     return {"falls": falls}, {}
 
 
-def _metric_push(ctx: CellContext):
-    """Largest hip push recovered from each policy's equilibrium (analysis.robustness.planar.max_push).
-
-    A horizontal impulse (N s) at mid-stance of the first step, forward and
-    backward; recovered = no fall and back within 0.03 rad/s of x* after 30
-    steps (the protocol of ``walker_dp robustness``).  Per cell: the weakest
-    policy's value.
-    """
-    from .analysis.robustness import planar as robustness
-    rspec = robustness.RobustnessSpec()
-    per_v = {}
-    for v, pol in ctx.policies.items():
-        x_star = pol.equilibrium["top_pitch_rate"]
-        per_v[v] = {f"push_{way}": None if ctx.fell_from_standing[v] else
-                    robustness.max_push(pol, x_star, sign, rspec, ctx.params)[0]
-                    for way, sign in (("forward", +1), ("backward", -1))}
-    return {f"{k}_min": min((d[k] for d in per_v.values() if d[k] is not None), default=None)
-            for k in ("push_forward", "push_backward")}, per_v
-
-
-def _common_metrics(walker, **equilibria) -> list:
+def common_metrics(walker, **equilibria) -> list:
     """The metrics every walker has: its equilibria, then settle, energy and falls."""
     return [equilibria_metric(walker, **equilibria),
             Metric("settle", ("settle_steps", "schedule_segments"),
@@ -586,57 +471,37 @@ def _common_metrics(walker, **equilibria) -> list:
             Metric("falls", (), ("falls",), _metric_falls)]
 
 
-PLANAR_METRICS = _common_metrics(walkers.get("planar")) + [
-    Metric("push", ("push_forward", "push_backward"), ("push_forward_min", "push_backward_min"), _metric_push)]
-
-#: seconds each policy of a torso or roll cell walks from standing on the 1 ms simulator
+#: seconds each policy of a walker with ``walk_s`` walks from standing on the 1 ms simulator (torso, roll, leg_mass)
 WALK_S = 15.0
-_ON_CYCLE = ("policies_on_cycle", "on a cycle")
+#: the report's column of the walkers that walk from standing: how many policies end on a cycle
+ON_CYCLE = ("policies_on_cycle", "on a cycle")
 
 
-def _torso_model(walker) -> SweepModel:
-    """torso and torso-vertical: eq. (5); the vertical set holds the torso target at 0, so neither
-    the torso weight nor the target resolution enters it."""
-    from .analysis.compare import HOLD, LONG_HOLD
-    vertical = walker.name != "torso"
-    why = f"{walker.name} holds the torso target at 0"
-    unused = ({"torso": f"{why}, so the torso term of eq. (5) is 0; sweep it with --model torso",
-               "torso_target_step": f"{why}: it has no torso-target axis"} if vertical else {})
-    settings = {k: s for k, s in TORSO_SETTINGS.items() if k not in unused}
-    return SweepModel(walker, settings=settings, check=_torso_check, unused=unused,
-                      metrics=_common_metrics(walker, extras=("spectral_radius",), walk=True,
-                                              cell_extras=(("torso_target_max", "torso_target", max),)),
-                      schedule=(FIG6_SCHEDULE, HOLD.get(walker.name, LONG_HOLD)), walk_s=WALK_S,
-                      report_columns=(("torso_target_max", "largest torso target (rad)"), _ON_CYCLE))
+@lru_cache(maxsize=1)
+def sweep_models() -> dict:
+    """{walker name: SweepModel}: the registered walkers whose problem module has ``sweep_model(walker)``,
+    in registry order (each module's hook builds its settings, checks and metrics from this module's
+    pieces)."""
+    out = {}
+    for w in walkers.WALKERS.values():
+        hook = getattr(module_of(w.name), "sweep_model", None)
+        if hook is not None:
+            out[w.name] = hook(w)
+    return out
 
 
-def _roll_model(walker) -> SweepModel:
-    """roll: eq. (4); the table is built in the cell's own process (the sweep's parallelism is over
-    cells, and a Dask worker is a daemon process that may not start a pool of its own)."""
-    from .analysis.compare import HOLD, LONG_HOLD
-    return SweepModel(walker, settings=ROLL_SETTINGS, check=_roll_check, unused=ROLL_UNUSED,
-                      metrics=_common_metrics(walker, extras=("spectral_radius", "roll_spectral_radius"), walk=True,
-                                              cell_extras=(("roll_spectral_radius_max", "roll_spectral_radius",
-                                                            max),)),
-                      schedule=(FIG6_SCHEDULE, HOLD.get(walker.name, LONG_HOLD)), walk_s=WALK_S,
-                      near_walk=True, build=lambda problem: problem.build_table(workers=1),
-                      report_columns=(("roll_spectral_radius_max", "largest roll |eig|"), _ON_CYCLE))
-
-
-#: body (walker_sim model) -> SweepModel factory of a walker on it; the bodies that can be swept
-SWEEP_BODIES = {"planar": partial(SweepModel, settings=PLANAR_SETTINGS, metrics=PLANAR_METRICS,
-                                  check=_planar_check, unused=PLANAR_UNUSED),
-                "torso": _torso_model,
-                "roll": _roll_model}
-#: the sweepable walkers, in registry order
-SWEEP_MODELS = {w.name: SWEEP_BODIES[w.body](w) for w in walkers.WALKERS.values() if w.body in SWEEP_BODIES}
+def __getattr__(name):
+    if name == "SWEEP_MODELS":       # built on first use: the problem modules' hooks import this module
+        return sweep_models()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def get_model(name: str) -> SweepModel:
-    if name not in SWEEP_MODELS:
+    models = sweep_models()
+    if name not in models:
         raise SweepError(f"model {name!r} cannot be swept in this build; sweepable models: "
-                         f"{', '.join(SWEEP_MODELS)}")
-    return SWEEP_MODELS[name]
+                         f"{', '.join(models)}")
+    return models[name]
 
 
 # --- spec -------------------------------------------------------------------
@@ -676,7 +541,7 @@ def normalise_spec(raw) -> dict:
     if not isinstance(raw, dict):
         raise SweepError(f"a sweep spec is a mapping with keys {', '.join(SPEC_KEYS)}; got {type(raw).__name__}")
     _check_keys(raw, SPEC_KEYS, "spec")
-    model = get_model(raw.get("model", next(iter(SWEEP_MODELS))))
+    model = get_model(raw.get("model", next(iter(sweep_models()))))
     if "velocities" not in raw:
         raise SweepError("the spec needs `velocities:`, the desired velocities v (m/s) solved in every cell")
     vs = _velocities(raw["velocities"], "velocities")

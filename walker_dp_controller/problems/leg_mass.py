@@ -310,3 +310,58 @@ def format_equilibria(rows, model: str = MODEL) -> str:
     columns = (V_COLUMNS + (("paper", "paper", 6, 2), STEP_COLUMN, TORQUE_COLUMN) + TIME_SPEED_COLUMNS
                + (("swing", "swing_angle", 6, 3), ("rate", "swing_rate", 6, 3), ("hip J/m", "hip_work_per_m", 8, 3)))
     return format_rows([dict(r, paper=paper.get(r["v"], float("nan"))) for r in rows], columns)
+
+
+# --- walker_dp sweep ------------------------------------------------------------
+
+def sweep_model(walker):
+    """``walker_dp sweep --model leg_mass``: eq. (3)'s weights, the leg mass and its distance from the hip
+    (b <= l = 1 m), the hip mass, the torque bound, the hip servo's P gain and the grid as settings;
+    the common metrics with the hip work per metre, each policy walked from standing
+    (:mod:`walker_dp_controller.sweep`).  The table is built in the cell's own process (a Dask worker
+    may not start a pool of its own)."""
+    from .. import sweep as sw
+    S = sw.Setting
+    g = LegMassGridSpec()
+    settings = sw.settings_table(
+        *sw.weight_settings("eq. (3)"),
+        S("leg_mass", "params", "leg_mass", "kg", 0.0, 10.0, lo_open=True,
+          description="point mass on each leg (0.1 kg; the paper's massless legs are the planar walker)"),
+        S("leg_mass_distance", "params", "leg_mass_distance", "m", 0.0, 1.0, lo_open=True,
+          description="hip to a leg's point mass, b <= the 1 m leg (0.5 m)"),
+        S("hip_mass", "params", "hip_mass", "kg", 0.0, 1e3, lo_open=True, description="hip point mass (paper 1 kg)"),
+        sw.limit_setting("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
+        S("hip_kp", "params", "hip_kp", "N m/rad", 0.0, 1e4, lo_open=True,
+          description="P gain of the hip servo (20 N m/rad; D keeps it critically damped)"),
+        sw.pitch_rates_setting(g.n_pitch_rates),
+        S("swing_angle_step", "grid", "swing_angle_step", "rad", 0.0, 0.9, lo_open=True,
+          description=f"swing-angle resolution of the TOP state over [0, 0.9] rad (shipped {g.swing_angle_step:g})"),
+        S("swing_rate_step", "grid", "swing_rate_step", "rad/s", 0.0, 3.0, lo_open=True,
+          description=f"swing-rate resolution of the TOP state over [0, 3] rad/s (shipped {g.swing_rate_step:g})"),
+        *sw.step_angle_settings(g.step_angle_min, g.step_angle_max, g.step_angle_step),
+        S("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
+          description=f"ankle-torque resolution (shipped {g.torque_step:g} N m)"))
+    unused = {"torso": "the torso weight (eq. 5) does not enter this walker's cost (eq. 3); sweep it with a torso "
+                       "model",
+              "leg_length": "this walker's legs are 1 m (the leg-mass distance b is swept against them)"}
+    return sw.SweepModel(walker, settings=settings, check=_sweep_check, unused=unused,
+                         metrics=sw.common_metrics(walker, extras=("spectral_radius", "cost_speed", "step_length",
+                                                                   "hip_work_per_m"), walk=True,
+                                                   cell_extras=(("hip_work_per_m_max", "hip_work_per_m", max),)),
+                         walk_s=sw.WALK_S, build=lambda problem: problem.build_table(workers=1),
+                         report_columns=(("hip_work_per_m_max", "largest hip work (J/m)"), sw.ON_CYCLE))
+
+
+def _sweep_check(problem, where: str):
+    """Step angles inside (0, 1) rad; the torque step divides [-limit, limit] and the swing steps their
+    ranges (the standing posture's swing angle falls inside the grid); 2 or more values per axis."""
+    from ..sweep import check_divides, check_step_angle_span, check_two_or_more
+    p, grid = problem.params, problem.grid
+    check_step_angle_span(where, grid, p)
+    check_divides(where, (("torque_step", grid.torque_step, 2 * p.max_ankle_torque, "the torques [-limit, limit] N m"),
+                          ("swing_angle_step", grid.swing_angle_step, grid.swing_angle_max - grid.swing_angle_min,
+                           "the swing angles at TOP"),
+                          ("swing_rate_step", grid.swing_rate_step, grid.swing_rate_max - grid.swing_rate_min,
+                           "the swing rates at TOP")))
+    check_two_or_more(where, grid.action_axes(p) + tuple(grid.state_grid(p).axes[1:]),
+                      "step (step_angle_step, torque_step, swing_angle_step, swing_rate_step)")

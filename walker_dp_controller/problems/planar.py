@@ -175,3 +175,59 @@ def standing_spec():
     """The planar walker stands: its 1 ms standing law's spec (:mod:`walker_dp_controller.standing`)."""
     from ..standing import StandingSpec
     return StandingSpec
+
+
+# --- walker_dp sweep ------------------------------------------------------------
+
+def sweep_model(walker):
+    """``walker_dp sweep --model planar``: eq. (3)'s weights, the hip mass, leg length, torque bound
+    and the grid as settings; the common metrics plus ``push`` (:mod:`walker_dp_controller.sweep`)."""
+    from .. import sweep as sw
+    S = sw.Setting
+    settings = sw.settings_table(
+        *sw.weight_settings("eq. (3)"),
+        S("mass", "params", "mass", "kg", 0.0, 1e3, lo_open=True, description="hip point mass (paper 1 kg)"),
+        S("leg_length", "params", "leg_length", "m", 0.0, 10.0, lo_open=True, description="leg length (paper 1 m)"),
+        sw.limit_setting("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
+        S("n_states", "grid", "n_states", "", 5, 2001, integer=True,
+          description="pitch-rate grid points over [0, 3] rad/s (shipped 301)"),
+        S("step_angle_step", "grid", "step_angle_step", "rad", 0.0, 0.25, lo_open=True,
+          description="step-angle resolution (shipped 0.01 rad)"),
+        S("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
+          description="ankle-torque resolution (shipped 0.05 N m)"))
+    push = sw.Metric("push", ("push_forward", "push_backward"), ("push_forward_min", "push_backward_min"),
+                     _sweep_push)
+    # settings the planar cost does not use (named so the error can say why)
+    unused = {"torso": "the torso weight (eq. 5) does not enter the planar cost (eq. 3); sweep it with a torso model"}
+    return sw.SweepModel(walker, settings=settings, metrics=sw.common_metrics(walker) + [push], check=_sweep_check,
+                         unused=unused)
+
+
+def _sweep_check(problem, where: str):
+    """The planar grid's action steps must divide their ranges and leave 2 or more values each."""
+    from ..sweep import check_divides, check_two_or_more
+    p, grid = problem.params, problem.grid
+    check_divides(where, (("step_angle_step", grid.step_angle_step, p.max_step_angle, "the step angles (0, 1) rad"),
+                          ("torque_step", grid.torque_step, 2 * p.max_ankle_torque,
+                           "the torques [-limit, limit] N m")))
+    check_two_or_more(where, grid.action_axes(p), "step_angle_step / torque_step")
+
+
+def _sweep_push(ctx):
+    """Largest hip push recovered from each policy's equilibrium (analysis.robustness.planar.max_push).
+
+    A horizontal impulse (N s) at mid-stance of the first step, forward and
+    backward; recovered = no fall and back within 0.03 rad/s of x* after 30
+    steps (the protocol of ``walker_dp robustness``).  Per cell: the weakest
+    policy's value.
+    """
+    from ..analysis.robustness import planar as robustness
+    rspec = robustness.RobustnessSpec()
+    per_v = {}
+    for v, pol in ctx.policies.items():
+        x_star = pol.equilibrium["top_pitch_rate"]
+        per_v[v] = {f"push_{way}": None if ctx.fell_from_standing[v] else
+                    robustness.max_push(pol, x_star, sign, rspec, ctx.params)[0]
+                    for way, sign in (("forward", +1), ("backward", -1))}
+    return {f"{k}_min": min((d[k] for d in per_v.values() if d[k] is not None), default=None)
+            for k in ("push_forward", "push_backward")}, per_v

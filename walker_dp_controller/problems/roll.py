@@ -435,3 +435,52 @@ def format_equilibria(rows, model: str = MODEL) -> str:
     """Plain-text table of the equilibria rows, with the step roll and the roll block's largest |eig|."""
     return format_rows(rows, V_COLUMNS + (STEP_COLUMN, ("roll", "step_roll", 7, 3), TORQUE_COLUMN)
                        + TIME_SPEED_COLUMNS + (("|eig|roll", "roll_spectral_radius", 9, 3),))
+
+
+# --- walker_dp sweep ------------------------------------------------------------
+
+def sweep_model(walker):
+    """``walker_dp sweep --model roll``: eq. (4); the table is built in the cell's own process (the
+    sweep's parallelism is over cells, and a Dask worker is a daemon process that may not start a pool
+    of its own) (:mod:`walker_dp_controller.sweep`)."""
+    from .. import sweep as sw
+    from ..analysis.compare import HOLD, LONG_HOLD
+    S = sw.Setting
+    settings = sw.settings_table(
+        *sw.weight_settings("eq. (4)"),
+        S("mass", "params", "mass", "kg", 0.0, 1e3, lo_open=True, description="hip point mass (paper 1 kg)"),
+        S("leg_length", "params", "leg_length", "m", 0.0, 10.0, lo_open=True, description="leg length (paper 1 m)"),
+        sw.limit_setting("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
+        sw.limit_setting("step_roll_limit", "max_step_roll", 1.0, "lateral foot placement bound |step roll| (0.5 rad)"),
+        sw.pitch_rates_setting(31),
+        S("roll_step", "grid", "roll_step", "rad", 0.0, 0.25, lo_open=True,
+          description="roll resolution of the TOP state over [-0.25, 0.25] rad (shipped 0.05)"),
+        S("roll_rate_step", "grid", "roll_rate_step", "rad/s", 0.0, 0.5, lo_open=True,
+          description="roll-rate resolution of the TOP state over [-0.5, 0.5] rad/s (shipped 0.1)"),
+        *sw.step_angle_settings(0.2, 0.9, 0.05),
+        S("step_roll_step", "grid", "step_roll_step", "rad", 0.0, 1.0, lo_open=True,
+          description="step-roll resolution over [-limit, limit] (shipped 0.05 rad)"),
+        S("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
+          description="ankle-torque resolution (shipped 0.25 N m)"))
+    unused = {"torso": "the torso weight (eq. 5) does not enter the roll cost (eq. 4); sweep it with a torso model"}
+    return sw.SweepModel(walker, settings=settings, check=_sweep_check, unused=unused,
+                         metrics=sw.common_metrics(walker, extras=("spectral_radius", "roll_spectral_radius"),
+                                                   walk=True, cell_extras=(("roll_spectral_radius_max",
+                                                                            "roll_spectral_radius", max),)),
+                         schedule=(sw.FIG6_SCHEDULE, HOLD.get(walker.name, LONG_HOLD)), walk_s=sw.WALK_S,
+                         near_walk=True, build=lambda problem: problem.build_table(workers=1),
+                         report_columns=(("roll_spectral_radius_max", "largest roll |eig|"), sw.ON_CYCLE))
+
+
+def _sweep_check(problem, where: str):
+    """Step angles inside (0, 1) rad; the symmetric axes' steps divide their half ranges (0 and both
+    bounds on the grid, as the mirror symmetry of the table needs); 2 or more values per axis."""
+    from ..sweep import check_divides, check_step_angle_span, check_two_or_more
+    p, grid = problem.params, problem.grid
+    check_step_angle_span(where, grid, p)
+    check_divides(where, (("roll_step", grid.roll_step, p.max_roll, f"the rolls 0 .. {p.max_roll:g} rad"),
+                          ("roll_rate_step", grid.roll_rate_step, p.max_roll_rate,
+                           f"the roll rates 0 .. {p.max_roll_rate:g} rad/s"),
+                          ("step_roll_step", grid.step_roll_step, p.max_step_roll, "the step rolls 0 .. limit rad"),
+                          ("torque_step", grid.torque_step, p.max_ankle_torque, "the torques 0 .. limit N m")))
+    check_two_or_more(where, grid.action_axes(p), "step_angle_step / step_roll_step / torque_step")

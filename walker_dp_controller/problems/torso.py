@@ -703,3 +703,65 @@ class TorsoStandingSpec:
 def standing_spec():
     """The walker with a torso stands (both variants): the spec of its 4-D 1 ms standing law."""
     return TorsoStandingSpec
+
+
+# --- walker_dp sweep ------------------------------------------------------------
+
+def sweep_model(walker):
+    """``walker_dp sweep --model torso|torso-vertical``: eq. (5); the vertical set holds the torso
+    target at 0, so neither the torso weight nor the target resolution enters it
+    (:mod:`walker_dp_controller.sweep`)."""
+    from .. import sweep as sw
+    from ..analysis.compare import HOLD, LONG_HOLD
+    S = sw.Setting
+    settings = sw.settings_table(
+        *sw.weight_settings("eq. (5)", torso=True),
+        S("hip_mass", "params", "hip_mass", "kg", 0.0, 100.0, lo_open=True,
+          description="hip point mass (paper 0.5 kg)"),
+        S("torso_mass", "params", "torso_mass", "kg", 0.0, 100.0, lo_open=True,
+          description="torso point mass (paper 0.5 kg)"),
+        S("torso_length", "params", "torso_length", "m", 0.0, 5.0, lo_open=True,
+          description="hip to torso mass (paper 0.5 m)"),
+        S("leg_length", "params", "leg_length", "m", 0.0, 10.0, lo_open=True, description="leg length (paper 1 m)"),
+        sw.limit_setting("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
+        S("torso_kp", "params", "torso_kp", "N m/rad", 0.0, 1e4, lo_open=True,
+          description="P gain of the torso servo (190 N m/rad)"),
+        S("torso_kd", "params", "torso_kd", "N m s/rad", 0.0, 1e3,
+          description="D gain of the torso servo (20 N m s/rad)"),
+        sw.pitch_rates_setting(121),
+        S("torso_state_step", "grid", "torso_state_step", "rad", 0.0, 0.7, lo_open=True,
+          description="torso-angle resolution of the TOP state over [-0.2, 0.5] rad (shipped 0.1)"),
+        S("torso_target_step", "grid", "torso_target_step", "rad", 0.0, 0.7, lo_open=True,
+          description="torso-target resolution over [-0.2, 0.5] rad (shipped 0.1)"),
+        *sw.step_angle_settings(0.2, 0.98, 0.04),
+        S("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
+          description="ankle-torque resolution (shipped 0.2 N m)"),
+        S("refine_levels", "grid", "refine_levels", "", 0, 6, integer=True,
+          description="rounds of the local action search after the grid solve (shipped 3; 0: none)"))
+    vertical = walker.name != "torso"
+    why = f"{walker.name} holds the torso target at 0"
+    unused = ({"torso": f"{why}, so the torso term of eq. (5) is 0; sweep it with --model torso",
+               "torso_target_step": f"{why}: it has no torso-target axis"} if vertical else {})
+    settings = {k: s for k, s in settings.items() if k not in unused}
+    return sw.SweepModel(walker, settings=settings, check=_sweep_check, unused=unused,
+                         metrics=sw.common_metrics(walker, extras=("spectral_radius",), walk=True,
+                                                   cell_extras=(("torso_target_max", "torso_target", max),)),
+                         schedule=(sw.FIG6_SCHEDULE, HOLD.get(walker.name, LONG_HOLD)), walk_s=sw.WALK_S,
+                         report_columns=(("torso_target_max", "largest torso target (rad)"), sw.ON_CYCLE))
+
+
+def _sweep_check(problem, where: str):
+    """Step angles inside (0, 1) rad; the torque step divides [-limit, limit]; 0 (the upright torso,
+    the walker's start and the vertical target) on both torso axes; 2 or more values per axis."""
+    from ..sweep import check_divides, check_step_angle_span, check_two_or_more
+    p, grid = problem.params, problem.grid
+    check_step_angle_span(where, grid, p)
+    check_divides(where, (("torque_step", grid.torque_step, 2 * p.max_ankle_torque, "the torques [-limit, limit] N m"),
+                          ("torso_state_step", grid.torso_state_step, -grid.torso_lo,
+                           f"the torso angles {grid.torso_lo:g} .. 0 rad: 0, the upright torso, must be on the grid"),
+                          ("torso_target_step", grid.torso_target_step, -grid.torso_lo,
+                           f"the torso targets {grid.torso_lo:g} .. 0 rad: 0, the vertical target, must be on the "
+                           "grid")))
+    phi, tau, psid = grid.action_axes(p, problem.vertical)
+    check_two_or_more(where, (phi, tau, grid.state_grid(p).axes[1]) + ((psid,) if not problem.vertical else ()),
+                      "step (step_angle_step, torque_step, torso_state_step, torso_target_step)")
