@@ -48,11 +48,12 @@ policies: $(STAMP)
 	$(VENV)/bin/walker_dp solve-stand --model torso --out policies/torso_stand
 	nice -n 10 $(VENV)/bin/walker_dp solve --model roll --out policies/roll
 
-# the three robustness reports (about 2.5, 12 and 6.5 min on 2 cores)
+# the four robustness reports (about 2.5, 12 and 6.5 min on 2 cores; leg_mass 3.5 min of CPU, 13 min wall on a loaded machine)
 robustness: $(STAMP)
 	nice -n 10 $(VENV)/bin/walker_dp robustness --model planar --out docs/robustness.md
 	nice -n 10 $(VENV)/bin/walker_dp robustness --model torso --out docs/robustness_torso.md
 	nice -n 10 $(VENV)/bin/walker_dp robustness --model roll --out docs/robustness_roll.md
+	nice -n 10 $(VENV)/bin/walker_dp robustness --model leg_mass --out docs/robustness_leg_mass.md
 
 # the cost-weight sweep behind docs/sweep.md (147 cells, 40 min with one worker on a busy 2-core machine; rerun to resume)
 sweep: $(STAMP)
