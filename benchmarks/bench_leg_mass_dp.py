@@ -85,25 +85,9 @@ def format_comparison(rows) -> str:
 
 
 def figure(rows, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from walker_dp_controller.problems.planar import PAPER_PLANAR_EQUILIBRIA
-    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
-    vs = lp.VELOCITIES
-    ax[0].plot(vs, PAPER_PLANAR_EQUILIBRIA, "k.", label="paper (massless legs)")
-    for r in rows:
-        v = sorted(r["eq"])
-        for a, key in zip(ax, ("top_pitch_rate", "step_angle", "ankle_torque")):
-            a.plot(v, [r["eq"][x][key] for x in v], "-o", ms=3, label=f"m_leg = {r['mass']:g} kg")
-    for a, lab in zip(ax, ("equilibrium TOP pitch rate (rad/s)", "equilibrium step angle (rad)",
-                           "equilibrium ankle torque (N m)")):
-        a.set_xlabel("design velocity v (m/s)")
-        a.set_ylabel(lab)
-        a.grid(alpha=0.3)
-    ax[0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    """The equilibria against v of every library row (``walker_dp plot``'s figure, one line per leg mass)."""
+    from walker_dp_controller.analysis.equilibria import fig_equilibria
+    return fig_equilibria([(f"m_leg = {r['mass']:g} kg", r["eq"]) for r in rows], path)
 
 
 def main(argv=None):

@@ -115,6 +115,17 @@ def test_plot_writes_the_figures(tmp_path):
             assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_plot_of_a_walker_without_figures_of_its_own_writes_the_generic_ones(tmp_path):
+    """leg_mass names analysis.equilibria: its equilibria against v and the schedule on its 1 ms simulator."""
+    p = run("plot", "--model", "leg_mass", "--out", str(tmp_path), "--schedule", "2.5,1", "--hold", "3")
+    for name in ("leg_mass_equilibria.png", "leg_mass_schedule.png", "leg_mass_settle_table.md"):
+        f = tmp_path / name
+        assert f.is_file() and f.stat().st_size > 100
+        if name.endswith(".png"):
+            assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "steps to settle" in p.stdout and p.stdout.count("\n| ") >= 2
+
+
 @pytest.mark.parametrize("model", ["torso", "torso-vertical"])
 def test_torso_equilibria_json_keeps_the_planar_keys_and_adds_the_torso_angle(model):
     rows = json.loads(run("equilibria", "--model", model, "--json").stdout)
@@ -151,7 +162,6 @@ def test_torso_simulate_json_adds_the_torso_columns():
 @pytest.mark.parametrize("args, message", [
     (("simulate", "--model", "roll"), "not available for --model roll"),
     (("claims", "--model", "planar"), "claims covers the roll walker"),
-    (("plot", "--model", "leg_mass", "--out", "/nonexistent/x"), "has no figures for --model leg_mass"),
     (("solve", "--model", "planar", "--out", "/nonexistent/x", "--vertical-out", "/nonexistent/y"), "--model torso"),
 ])
 def test_commands_a_walker_lacks_are_refused_with_a_message(args, message):

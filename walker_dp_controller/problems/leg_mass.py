@@ -44,7 +44,7 @@ MODEL = "leg_mass"
 STATE_NAMES = walkers.get(MODEL).state_names      # the step-map contract, from the registry
 ACTION_NAMES = walkers.get(MODEL).action_names
 VELOCITIES = tuple(PAPER_VELOCITIES)
-ANALYSIS = None    # no plot/claims figures yet: docs/leg_mass_model.md and its benchmark draw them
+ANALYSIS = "walker_dp_controller.analysis.equilibria"   # walker_dp plot: the generic equilibria and schedule figures
 ROBUSTNESS = "walker_dp_controller.analysis.robustness.stepmap"   # walker_dp robustness: the generic metrics
 #: The parameters a model mismatch scales together (walker_dp robustness): all masses, all lengths.
 MISMATCH = {"mass": ("hip_mass", "leg_mass"), "leg_length": ("leg_length", "leg_mass_distance")}
