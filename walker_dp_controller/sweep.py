@@ -7,9 +7,9 @@ per desired velocity) followed by metrics, with the cells run as independent
 ``dask.distributed`` tasks on an embedded :class:`~distributed.LocalCluster`
 or on a user's scheduler.
 
-A spec (YAML: ``sweeps/tiny.yaml``, ``sweeps/torso_tiny.yaml``, ``sweeps/roll_tiny.yaml``,
-``sweeps/leg_mass_tiny.yaml``, every key explained in ``docs/sweep.md``) names the ``model`` (a
-walker of ``SWEEP_MODELS``: planar, torso, torso-vertical, roll, leg_mass), the ``velocities`` v
+A spec (YAML: ``sweeps/tiny.yaml`` and the tests' tiny specs of the other walkers,
+``sweeps/*_tiny.yaml``, every key explained in ``docs/sweep.md``) names the ``model`` (a walker of ``SWEEP_MODELS``: every
+registered walker, the one with leg mass included), the ``velocities`` v
 solved in every cell, the closed-loop ``schedule`` (its ``velocities``, each one of those, and
 ``hold``; default: the walker's own, :attr:`SweepModel.schedule`), the settings held ``fixed`` and
 those swept as ``axes`` (the cells are their product), the ``solver`` (``discount``, ``method``)
@@ -471,7 +471,7 @@ def common_metrics(walker, **equilibria) -> list:
             Metric("falls", (), ("falls",), _metric_falls)]
 
 
-#: seconds each policy of a walker with ``walk_s`` walks from standing on the 1 ms simulator (torso, roll, leg_mass)
+#: seconds each policy of a walker with ``walk_s`` walks from standing on the 1 ms simulator (all but planar)
 WALK_S = 15.0
 #: the report's column of the walkers that walk from standing: how many policies end on a cycle
 ON_CYCLE = ("policies_on_cycle", "on a cycle")

@@ -7,8 +7,8 @@ nothing here is written for one walker.  It draws
 * ``<policy_dir>_equilibria.png`` (:func:`fig_equilibria`): each policy's
   equilibrium TOP pitch rate, step angle and ankle torque against its design
   velocity v, beside the paper's planar TOP rates (Section III) — the figure
-  of ``docs/leg_mass_model.md``, which ``benchmarks/bench_leg_mass_dp.py
-  --figure`` draws for several leg masses with the same function;
+  of the leg-mass walker's model page, whose benchmark's ``--figure`` draws it
+  for several leg masses with the same function;
 * ``<policy_dir>_schedule.png``: the closed loop on the walker's 1 ms
   simulator over the velocity schedule (Fig. 6's by default), as the planar
   walker's Fig. 6 (:func:`.planar.fig_schedule`), and its settle table.
