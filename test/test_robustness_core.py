@@ -162,10 +162,12 @@ def test_specs_share_the_base(module, field, off):
 
 
 def test_every_walker_has_metrics_on_the_one_scaffold():
-    """The registry names each walker's metrics (by body); all of them write through core's Report and Figures.
+    """The registry names each walker's metrics (by body, or the module its problem module's ROBUSTNESS names);
+    all of them write through core's Report and Figures.
 
     The metrics module is optional (docs/architecture.md): a registered walker without one is refused by name.
     """
+    from walker_dp_controller.problems import module_of
     shipped = ("planar", "torso", "torso-vertical", "roll")
     assert set(shipped) <= set(walkers.names())
     for name in walkers.names():
@@ -174,7 +176,8 @@ def test_every_walker_has_metrics_on_the_one_scaffold():
         except CliError as e:
             assert name not in shipped and f"no metrics for the {name} walker" in str(e)
             continue
-        assert m.__name__.endswith("." + walkers.body_of(name))
+        named = getattr(module_of(name), "ROBUSTNESS", None)
+        assert m.__name__ == named if named else m.__name__.endswith("." + walkers.body_of(name))
         assert m.Report is core.Report and m.Figures is core.Figures and issubclass(m.Spec, core.SpecBase)
         for hook in ("evaluate_library", "format_report", "write_figures"):
             assert callable(getattr(m, hook))

@@ -331,6 +331,13 @@ def _sim_run(walker, law, x_star, impulse, spec) -> bool:
     return not why and abs(state["x"][0] - x_star[0]) <= spec.tol
 
 
+def evaluate_library(library, controllers=CONTROLLERS, spec: StepMapRobustnessSpec = StepMapRobustnessSpec(),
+                     progress=None) -> dict:
+    """{controller: [StepMapRobustness per policy, by ascending speed]} of ``library`` (a PolicyLibrary)."""
+    from .core import controller_laws
+    return evaluate_laws(controller_laws(library, controllers), library.policies, spec, progress)
+
+
 def evaluate_laws(laws: dict, tables, spec: StepMapRobustnessSpec = StepMapRobustnessSpec(), progress=None) -> dict:
     """{controller: [StepMapRobustness per law]}: every law of every controller type in the same batches."""
     kinds = list(laws)
