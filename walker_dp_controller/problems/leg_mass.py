@@ -44,7 +44,10 @@ MODEL = "leg_mass"
 STATE_NAMES = walkers.get(MODEL).state_names      # the step-map contract, from the registry
 ACTION_NAMES = walkers.get(MODEL).action_names
 VELOCITIES = tuple(PAPER_VELOCITIES)
-ANALYSIS = None    # no plot/claims figures yet: docs/leg_mass_model.md and its benchmark draw them
+ANALYSIS = "walker_dp_controller.analysis.equilibria"   # walker_dp plot: the generic equilibria and schedule figures
+ROBUSTNESS = "walker_dp_controller.analysis.robustness.stepmap"   # walker_dp robustness: the generic metrics
+#: The parameters a model mismatch scales together (walker_dp robustness): all masses, all lengths.
+MISMATCH = {"mass": ("hip_mass", "leg_mass"), "leg_length": ("leg_length", "leg_mass_distance")}
 
 
 @dataclass(frozen=True)
@@ -172,6 +175,11 @@ class LegMassProblem(Problem):
     def equilibria(self, policies, table, solved) -> list:
         return equilibria(policies, self.params)
 
+    def fixed_point(self, eq: dict) -> tuple:
+        """(x*, u*): the equilibrium's TOP state is (``top_pitch_rate``, ``swing_angle``, ``swing_rate``)."""
+        return (np.array([eq["top_pitch_rate"], eq["swing_angle"], eq["swing_rate"]], dtype=float),
+                np.array([eq[n] for n in self.action_names], dtype=float))
+
 
 def problem(name: str = MODEL, **kwargs) -> LegMassProblem:
     """The leg-mass problem (``name`` is the registry name, ``leg_mass``)."""
@@ -210,6 +218,13 @@ def equilibria(policies, p: LegMassParams = LegMassParams(), n_iter: int = 150, 
     stable.  Returns per policy the planar keys plus ``swing_angle``,
     ``swing_rate``, ``hip_work`` (J per step), ``hip_work_per_m`` (J/m),
     ``spectral_radius``, ``stable``, ``residual`` and ``converged``.
+
+    ``forward_speed`` is the hip's: the step length at touchdown over the
+    step time (what the 1 ms simulator's hip covers, and what a commanded
+    speed is matched to); the swing leg lags the servo's target, so the feet
+    land a little short of the step angle and this is 1-2.5 % below
+    ``cost_speed``, the cost's estimate ``2 l sin(phi/2) / T`` of equation (3).
+    ``step_length`` (m) and ``hip_work_per_m`` use the landed step.
     """
     pols = list(policies)
     n = len(pols)
@@ -240,11 +255,12 @@ def equilibria(policies, p: LegMassParams = LegMassParams(), n_iter: int = 150, 
     out = []
     for i, pol in enumerate(pols):
         T = float(r.step_time[i])
-        length = 2.0 * p.leg_length * np.sin(0.5 * phi[i])    # the cost's step length, 2 l sin(phi/2)
+        length = float(r.step_length[i])     # the feet at touchdown: the hip's distance from TOP to TOP
         rho = float(np.max(np.abs(np.linalg.eigvals(J[i])))) if np.all(np.isfinite(J[i])) else float("nan")
         resid = float(np.max(np.abs(nx[i] - x[i])))
         out.append({"top_pitch_rate": float(x[i, 0]), "step_angle": float(phi[i]), "ankle_torque": float(tau[i]),
-                    "step_time": T, "forward_speed": float(costs.step_speed(phi[i], T, p.leg_length)),
+                    "step_time": T, "forward_speed": length / T,
+                    "cost_speed": float(costs.step_speed(phi[i], T, p.leg_length)), "step_length": length,
                     "swing_angle": float(x[i, 1]), "swing_rate": float(x[i, 2]),
                     "hip_work": float(r.hip_work[i]), "hip_work_per_m": float(r.hip_work[i] / length),
                     "spectral_radius": rho, "stable": bool(rho < 1.0), "residual": resid,
@@ -294,3 +310,58 @@ def format_equilibria(rows, model: str = MODEL) -> str:
     columns = (V_COLUMNS + (("paper", "paper", 6, 2), STEP_COLUMN, TORQUE_COLUMN) + TIME_SPEED_COLUMNS
                + (("swing", "swing_angle", 6, 3), ("rate", "swing_rate", 6, 3), ("hip J/m", "hip_work_per_m", 8, 3)))
     return format_rows([dict(r, paper=paper.get(r["v"], float("nan"))) for r in rows], columns)
+
+
+# --- walker_dp sweep ------------------------------------------------------------
+
+def sweep_model(walker):
+    """``walker_dp sweep --model leg_mass``: eq. (3)'s weights, the leg mass and its distance from the hip
+    (b <= l = 1 m), the hip mass, the torque bound, the hip servo's P gain and the grid as settings;
+    the common metrics with the hip work per metre, each policy walked from standing
+    (:mod:`walker_dp_controller.sweep`).  The table is built in the cell's own process (a Dask worker
+    may not start a pool of its own)."""
+    from .. import sweep as sw
+    S = sw.Setting
+    g = LegMassGridSpec()
+    settings = sw.settings_table(
+        *sw.weight_settings("eq. (3)"),
+        S("leg_mass", "params", "leg_mass", "kg", 0.0, 10.0, lo_open=True,
+          description="point mass on each leg (0.1 kg; the paper's massless legs are the planar walker)"),
+        S("leg_mass_distance", "params", "leg_mass_distance", "m", 0.0, 1.0, lo_open=True,
+          description="hip to a leg's point mass, b <= the 1 m leg (0.5 m)"),
+        S("hip_mass", "params", "hip_mass", "kg", 0.0, 1e3, lo_open=True, description="hip point mass (paper 1 kg)"),
+        sw.limit_setting("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
+        S("hip_kp", "params", "hip_kp", "N m/rad", 0.0, 1e4, lo_open=True,
+          description="P gain of the hip servo (20 N m/rad; D keeps it critically damped)"),
+        sw.pitch_rates_setting(g.n_pitch_rates),
+        S("swing_angle_step", "grid", "swing_angle_step", "rad", 0.0, 0.9, lo_open=True,
+          description=f"swing-angle resolution of the TOP state over [0, 0.9] rad (shipped {g.swing_angle_step:g})"),
+        S("swing_rate_step", "grid", "swing_rate_step", "rad/s", 0.0, 3.0, lo_open=True,
+          description=f"swing-rate resolution of the TOP state over [0, 3] rad/s (shipped {g.swing_rate_step:g})"),
+        *sw.step_angle_settings(g.step_angle_min, g.step_angle_max, g.step_angle_step),
+        S("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
+          description=f"ankle-torque resolution (shipped {g.torque_step:g} N m)"))
+    unused = {"torso": "the torso weight (eq. 5) does not enter this walker's cost (eq. 3); sweep it with a torso "
+                       "model",
+              "leg_length": "this walker's legs are 1 m (the leg-mass distance b is swept against them)"}
+    return sw.SweepModel(walker, settings=settings, check=_sweep_check, unused=unused,
+                         metrics=sw.common_metrics(walker, extras=("spectral_radius", "cost_speed", "step_length",
+                                                                   "hip_work_per_m"), walk=True,
+                                                   cell_extras=(("hip_work_per_m_max", "hip_work_per_m", max),)),
+                         walk_s=sw.WALK_S, build=lambda problem: problem.build_table(workers=1),
+                         report_columns=(("hip_work_per_m_max", "largest hip work (J/m)"), sw.ON_CYCLE))
+
+
+def _sweep_check(problem, where: str):
+    """Step angles inside (0, 1) rad; the torque step divides [-limit, limit] and the swing steps their
+    ranges (the standing posture's swing angle falls inside the grid); 2 or more values per axis."""
+    from ..sweep import check_divides, check_step_angle_span, check_two_or_more
+    p, grid = problem.params, problem.grid
+    check_step_angle_span(where, grid, p)
+    check_divides(where, (("torque_step", grid.torque_step, 2 * p.max_ankle_torque, "the torques [-limit, limit] N m"),
+                          ("swing_angle_step", grid.swing_angle_step, grid.swing_angle_max - grid.swing_angle_min,
+                           "the swing angles at TOP"),
+                          ("swing_rate_step", grid.swing_rate_step, grid.swing_rate_max - grid.swing_rate_min,
+                           "the swing rates at TOP")))
+    check_two_or_more(where, grid.action_axes(p) + tuple(grid.state_grid(p).axes[1:]),
+                      "step (step_angle_step, torque_step, swing_angle_step, swing_rate_step)")

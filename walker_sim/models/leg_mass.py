@@ -156,6 +156,8 @@ class LegMassStepResult(NamedTuple):
     step_time: np.ndarray         # s from TOP to TOP (nan where failed)
     hip_work: np.ndarray          # J, integral of |u alpha_rate| over the step (nan where failed)
     reason: np.ndarray            # int8 failure reason, OK = 0
+    step_length: np.ndarray       # m, stance foot to the new stance foot, ``2 l sin(alpha/2)`` at touchdown
+                                  # (the servo may not have reached the step angle: alpha <= phi)
 
     fell = StepResult.fell
 
@@ -414,7 +416,7 @@ def step_map(pitch_rate, swing_angle, swing_rate, step_angle, ankle_torque,
     shape = arrs[0].shape
     w0, a0, r0, phi, tau = (a.ravel() for a in arrs)
     n = w0.size
-    out = [np.full(n, np.nan) for _ in range(5)]
+    out = [np.full(n, np.nan) for _ in range(6)]
     reason = np.full(n, INVALID, dtype=np.int8)
     iv = np.nonzero(_valid(w0, a0, r0, phi, tau, p))[0]
     for lo in range(0, iv.size, chunk):
@@ -431,9 +433,10 @@ def step_map(pitch_rate, swing_angle, swing_rate, step_angle, ankle_torque,
         reason[i[ok]] = np.where(r2 == -1, OK, r2)
         good = ok[r2 == -1]
         sub = r2 == -1
-        for o, v in zip(out, (om2[sub], al2[sub], ar2[sub], t1[good] + t2[sub], w1[good] + w2[sub])):
+        length = p.leg_length * (np.sin(th[good]) - np.sin(th[good] - al[good]))   # the feet at touchdown
+        for o, v in zip(out, (om2[sub], al2[sub], ar2[sub], t1[good] + t2[sub], w1[good] + w2[sub], length)):
             o[i[good]] = v
-    return LegMassStepResult(*(o.reshape(shape) for o in out), reason.reshape(shape))
+    return LegMassStepResult(*(o.reshape(shape) for o in out[:5]), reason.reshape(shape), out[5].reshape(shape))
 
 
 # --- the 1 ms simulator's hooks -------------------------------------------------
@@ -470,8 +473,7 @@ class LegMassHooks(SimulatorHooks):
     """The compass gait with leg mass in the 1 ms simulator core: x = alpha, the swing leg's hip angle.
 
     The hip servo's target is the step angle in force, which the core hands
-    to :meth:`touchdown` at the start of every step (before integrating it);
-    the acceleration reads it from there.
+    to :meth:`accel` with the ankle torque.
     """
 
     params_type = LegMassParams
@@ -480,10 +482,6 @@ class LegMassHooks(SimulatorHooks):
     top_name = "last_top_swing"
     reasons = REASONS
 
-    def __init__(self, p):
-        super().__init__(p)
-        self.target = math.nan        # rad, the servo's target: the step angle of the current step
-
     def initial(self, swing_angle: float | None = None, swing_rate: float = 0.0):
         """The swing leg at hip angle ``swing_angle`` (rad, default ``standing_swing_angle``) and rate at TOP 0."""
         p = self.p
@@ -491,16 +489,15 @@ class LegMassHooks(SimulatorHooks):
         return (within("initial swing angle", swing_angle, p.max_swing_angle, "rad"),
                 within("initial swing rate", swing_rate, p.max_swing_rate, "rad/s"), None)
 
-    def accel(self, tau, action):
+    def accel(self, tau, step_angle, action):
         p, sin, cos = self.p, math.sin, math.cos
 
         def acc(y):
             th, al, om, ar = y
-            return stance_accel(sin(th), cos(th), sin(al), cos(al), al, om, ar, tau, self.target, p)
+            return stance_accel(sin(th), cos(th), sin(al), cos(al), al, om, ar, tau, step_angle, p)
         return acc
 
     def touchdown(self, sim) -> Touchdown:
-        self.target = sim.step_angle
         return Touchdown(0.5 * sim.step_angle, _SwingGuard(sim.alpha - 2.0 * sim.theta > 0.0), _guard_rate)
 
     def impact(self, sim, y, td):
