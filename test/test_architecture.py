@@ -4,7 +4,8 @@
 * no import cycles between the package modules (module-level or inside functions);
 * the pure core (models, simulator, registry, DP, problems) never imports rclpy;
 * one ``walker_dp`` parser, one scalar RK4 and one crossing search in the 1 ms simulator;
-* every walker name the tools accept comes from the registry.
+* every walker name the tools accept comes from the registry;
+* every test module that starts ROS processes runs them one test at a time under xdist.
 """
 from __future__ import annotations
 
@@ -177,3 +178,22 @@ def test_benchmarks_and_tests_import_only_what_exists(folder):
             missing += [f"{path.name}: {node.module}.{a.name}" for a in node.names
                         if a.name != "*" and a.name not in names and f"{node.module}.{a.name}" not in MODULES]
     assert missing == []
+
+
+# what a test module calls to start ROS processes (test/ros_procs.py, test/test_ros_nodes.py)
+_STARTS_PROCESSES = ("sim_proc", "controller_proc", "Proc", "exe")
+
+
+def test_every_test_module_that_starts_ros_processes_is_in_the_one_at_a_time_group():
+    """``make test`` runs two xdist workers; ROS tests must not overlap (fixed domains, CPU-timed probes)."""
+    missing = []
+    for path in sorted((ROOT / "test").glob("test_*.py")):
+        tree = ast.parse(path.read_text())
+        calls = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+        if not calls & set(_STARTS_PROCESSES):
+            continue
+        marked = any(isinstance(n, ast.Assign) and any(getattr(t, "id", "") == "pytestmark" for t in n.targets)
+                     and ast.unparse(n.value) == "pytest.mark.xdist_group('ros')" for n in tree.body)
+        if not marked:
+            missing.append(path.name)
+    assert not missing, f"add pytestmark = pytest.mark.xdist_group(\"ros\") to {missing}"

@@ -17,6 +17,9 @@ from test_ros_nodes import Walker, controller_proc, ros, sim_proc  # noqa: F401
 from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 
+# starts ROS processes: one test at a time, on one pytest-xdist worker (see the Makefile's test target)
+pytestmark = pytest.mark.xdist_group("ros")
+
 DOMAIN = 96
 AMPLITUDE, SEEDS, STEPS = 0.028, (0, 1), 100
 FLAT = default_policy_dir("planar")
