@@ -570,3 +570,21 @@ class Figures:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         self.save(fig, name)
+
+    def mismatch(self, name: str, title: str, rows):
+        """The three model-mismatch panels against speed: ``rows`` of (speeds, mass ranges, leg-length
+        ranges, torque-limit scales, label, color), a range (lo, hi) per speed drawn as a band."""
+        fig, axes = self.plt.subplots(1, 3, figsize=(13, 4.2))
+        for s, mass, leg, torque, label, c in rows:
+            axes[0].fill_between(s, *zip(*mass), color=c, alpha=0.25, label=label)
+            axes[1].fill_between(s, *zip(*leg), color=c, alpha=0.25, label=label)
+            axes[2].plot(s, torque, "o-", color=c, label=label)
+        for ax, t in zip(axes, ("mass scale tolerated", "leg-length scale tolerated",
+                                "smallest torque-limit scale tolerated")):
+            ax.set_title(t, fontsize=10)
+            ax.set_xlabel("equilibrium forward speed (m/s)")
+            ax.axhline(1.0, color="k", lw=0.5)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+        fig.suptitle(title, fontsize=10)
+        self.save(fig, name)

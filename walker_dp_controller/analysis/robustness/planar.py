@@ -565,24 +565,10 @@ def write_figures(results: dict, spec: RobustnessSpec, out_dir, stem: str = "rob
                + [([r.forward_speed for r in first], [r.clearance * 1000 for r in first], "k:",
                    "clearance l(1 - cos phi*) at x*", None)])
 
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
-    for k in kinds:
-        s = speeds(k)
-        c = _color(k, first_set)
-        axes[0].fill_between(s, [r.mass[0] for r in results[k]], [r.mass[1] for r in results[k]], color=c,
-                             alpha=0.25, label=k)
-        axes[1].fill_between(s, [r.leg_length[0] for r in results[k]], [r.leg_length[1] for r in results[k]],
-                             color=c, alpha=0.25, label=k)
-        axes[2].plot(s, [r.torque_limit for r in results[k]], "o-", color=c, label=k)
-    for ax, t in zip(axes, ("mass scale tolerated", "leg-length scale tolerated",
-                            "smallest torque-limit scale tolerated")):
-        ax.set_title(t, fontsize=10)
-        ax.set_xlabel("equilibrium forward speed (m/s)")
-        ax.axhline(1.0, color="k", lw=0.5)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"Model mismatch walked {spec.mismatch_steps} steps with the nominal controller", fontsize=10)
-    figs.save(fig, f"{stem}_mismatch.png")
+    figs.mismatch(f"{stem}_mismatch.png",
+                  f"Model mismatch walked {spec.mismatch_steps} steps with the nominal controller",
+                  [(speeds(k), [r.mass for r in results[k]], [r.leg_length for r in results[k]],
+                    [r.torque_limit for r in results[k]], k, _color(k, first_set)) for k in kinds])
 
     figs.lines(f"{stem}_noise.png", "TOP noise sigma tolerated (rad/s)",
                f"Gaussian noise on the TOP pitch rate seen by the controller, {spec.noise_steps} steps, "

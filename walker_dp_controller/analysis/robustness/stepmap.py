@@ -480,22 +480,7 @@ def write_figures(results, spec: StepMapRobustnessSpec, out_dir, stem: str) -> l
                        COLORS.get(k)))
     figs.lines(f"{stem}_push.png", "largest push recovered (N s)",
                f"Pushes on the hip at phase {spec.push_phase} of a step, recovered within {spec.steps} steps", series)
-    plt = figs.plt
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
-    for k in kinds:
-        s, c = speeds(k), COLORS.get(k, "k")
-        axes[0].fill_between(s, [r.mass[0] for r in results[k]], [r.mass[1] for r in results[k]], color=c,
-                             alpha=0.25, label=k)
-        axes[1].fill_between(s, [r.leg_length[0] for r in results[k]], [r.leg_length[1] for r in results[k]],
-                             color=c, alpha=0.25, label=k)
-        axes[2].plot(s, [r.torque_limit.value for r in results[k]], "o-", color=c, label=k)
-    for ax, t in zip(axes, ("mass scale tolerated", "leg-length scale tolerated",
-                            "smallest torque-limit scale tolerated")):
-        ax.set_title(t, fontsize=10)
-        ax.set_xlabel("equilibrium forward speed (m/s)")
-        ax.axhline(1.0, color="k", lw=0.5)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"Model mismatch walked {spec.steps} steps with the nominal controller", fontsize=10)
-    figs.save(fig, f"{stem}_mismatch.png")
+    figs.mismatch(f"{stem}_mismatch.png", f"Model mismatch walked {spec.steps} steps with the nominal controller",
+                  [(speeds(k), [r.mass for r in results[k]], [r.leg_length for r in results[k]],
+                    [r.torque_limit.value for r in results[k]], k, COLORS.get(k, "k")) for k in kinds])
     return figs.written
