@@ -52,13 +52,16 @@ policies: $(STAMP)
 	$(VENV)/bin/walker_dp solve --model torso --out policies/torso --vertical-out policies/torso_vertical
 	$(VENV)/bin/walker_dp solve-stand --model torso --out policies/torso_stand
 	nice -n 10 $(VENV)/bin/walker_dp solve --model roll --out policies/roll
+	nice -n 10 $(VENV)/bin/walker_dp solve --model leg_mass --out policies/leg_mass
 
-# the four robustness reports (about 2.5, 12 and 6.5 min on 2 cores; leg_mass 3.5 min of CPU, 13 min wall on a loaded machine)
+# the robustness reports (about 2.5, 12 and 6.5 min on 2 cores; leg_mass 3.5 min of CPU, 13 min wall on a
+# loaded machine; the flat and terrain-aware planar sets side by side about 5.5 min)
 robustness: $(STAMP)
 	nice -n 10 $(VENV)/bin/walker_dp robustness --model planar --out docs/robustness.md
 	nice -n 10 $(VENV)/bin/walker_dp robustness --model torso --out docs/robustness_torso.md
 	nice -n 10 $(VENV)/bin/walker_dp robustness --model roll --out docs/robustness_roll.md
 	nice -n 10 $(VENV)/bin/walker_dp robustness --model leg_mass --out docs/robustness_leg_mass.md
+	nice -n 10 $(VENV)/bin/walker_dp robustness --model planar --controllers dp --policies policies/planar --compare-policies policies/planar_terrain
 
 # the cost-weight sweep behind docs/sweep.md (147 cells, 40 min with one worker on a busy 2-core machine; rerun to resume)
 sweep: $(STAMP)
@@ -69,6 +72,8 @@ figures: $(STAMP)
 	$(VENV)/bin/walker_dp plot --model planar --out docs/figures
 	$(VENV)/bin/walker_dp plot --model torso --out docs/figures
 	$(VENV)/bin/walker_dp plot --model roll --out docs/figures
+	$(VENV)/bin/walker_dp plot --model leg_mass --out docs/figures
+	$(VENV)/bin/walker_dp terrain-design --policies policies/planar --compare-policies policies/planar_terrain --speed 0.855 --seeds 10 --steps 100 --out docs/terrain_design.md
 
 clean:
 	rm -rf build install log .pytest_cache

@@ -1,4 +1,4 @@
-"""The terrain-aware DP: a stochastic transition over the next foothold's height (issue 18).
+"""The terrain-aware DP: a stochastic transition over the next foothold's height (the paper's future work).
 
 Small grids only: the stochastic table with K = 1 and the sample 0 is the deterministic table
 bit for bit; with K samples its Bellman update is the mean over the K one-sample tables; the

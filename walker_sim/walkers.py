@@ -96,7 +96,7 @@ WALKERS: dict[str, Walker] = {w.name: w for w in (
            "3D compass gait with roll (Section IV)", ros=_ROS_ROLL),
     Walker("leg_mass", "leg_mass", "walker_sim.models.leg_mass", "walker_dp_controller.problems.leg_mass",
            _STATE_LEG_MASS, ("step_angle", "ankle_torque"), "leg_mass",
-           "planar compass gait with leg masses and a hip servo (issue 15)", ros=_ROS_LEG_MASS),
+           "planar compass gait with leg masses and a hip servo", ros=_ROS_LEG_MASS),
 )}
 
 

@@ -1,4 +1,4 @@
-"""DP problem, equilibria and closed loop of the compass gait with leg mass (issue 15).
+"""DP problem, equilibria and closed loop of the compass gait with leg mass.
 
 State at TOP: (pitch_rate, swing_angle, swing_rate), rad/s, rad, rad/s: the
 stance pitch rate and the swing leg's hip angle and rate, which the leg

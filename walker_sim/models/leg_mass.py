@@ -1,4 +1,4 @@
-"""Planar compass gait with leg mass and a hip servo (issue 15; the paper's walker as ``leg_mass -> 0``).
+"""Planar compass gait with leg mass and a hip servo (the paper's walker as ``leg_mass -> 0``).
 
 A hip point mass ``m_H = 1 kg`` on two straight legs of length ``l = 1 m``;
 each leg carries a point mass ``m`` (``leg_mass``, default 0.1 kg) at
