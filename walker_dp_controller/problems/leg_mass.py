@@ -175,6 +175,10 @@ class LegMassProblem(Problem):
     def equilibria(self, policies, table, solved) -> list:
         return equilibria(policies, self.params)
 
+    def equilibrium_near(self, policy, guess: dict) -> dict:
+        """The fixed point from ``guess``'s TOP state (two closed-loop steps, then Newton)."""
+        return equilibria([policy], self.params, guesses=[self.fixed_point(guess)[0]], n_iter=2)[0]
+
     def fixed_point(self, eq: dict) -> tuple:
         """(x*, u*): the equilibrium's TOP state is (``top_pitch_rate``, ``swing_angle``, ``swing_rate``)."""
         return (np.array([eq["top_pitch_rate"], eq["swing_angle"], eq["swing_rate"]], dtype=float),
@@ -208,16 +212,19 @@ def return_map(policies, x, p: LegMassParams = LegMassParams()):
     return np.column_stack([r.next_pitch_rate, r.next_swing_angle, r.next_swing_rate]), (phi, tau), r
 
 
-def equilibria(policies, p: LegMassParams = LegMassParams(), n_iter: int = 150, tol: float = 1e-9) -> list:
+def equilibria(policies, p: LegMassParams = LegMassParams(), n_iter: int = 150, tol: float = 1e-9,
+               guesses=None) -> list:
     """The closed-loop fixed point each policy reaches from standing, all policies in one batch.
 
-    From standing, (0, ``standing_swing_angle``, 0), the return map is iterated until
+    From standing, (0, ``standing_swing_angle``, 0), or from ``guesses`` (one TOP state per
+    policy, e.g. a neighbouring policy's fixed point), the return map is iterated until
     the TOP state moves less than ``tol`` (at most ``n_iter`` steps), then
     refined by Newton on ``F(x) - x`` with a central-difference Jacobian
     (steps of 1e-4), whose spectral radius says whether the fixed point is
     stable.  Returns per policy the planar keys plus ``swing_angle``,
     ``swing_rate``, ``hip_work`` (J per step), ``hip_work_per_m`` (J/m),
-    ``spectral_radius``, ``stable``, ``residual`` and ``converged``.
+    ``spectral_radius``, ``stable``, ``residual``, ``converged`` and ``limit_cycle`` (still
+    moving after the iterations from standing; from a guess: Newton did not converge).
 
     ``forward_speed`` is the hip's: the step length at touchdown over the
     step time (what the 1 ms simulator's hip covers, and what a commanded
@@ -228,7 +235,8 @@ def equilibria(policies, p: LegMassParams = LegMassParams(), n_iter: int = 150, 
     """
     pols = list(policies)
     n = len(pols)
-    x = np.tile([0.0, p.standing_swing_angle, 0.0], (n, 1))
+    x = np.tile([0.0, p.standing_swing_angle, 0.0], (n, 1)) if guesses is None else \
+        np.array(guesses, dtype=float).reshape(n, 3)
     moving = np.ones(n, dtype=bool)
     for _ in range(n_iter):
         nx, _, r = return_map(pols, x, p)
@@ -264,7 +272,8 @@ def equilibria(policies, p: LegMassParams = LegMassParams(), n_iter: int = 150, 
                     "swing_angle": float(x[i, 1]), "swing_rate": float(x[i, 2]),
                     "hip_work": float(r.hip_work[i]), "hip_work_per_m": float(r.hip_work[i] / length),
                     "spectral_radius": rho, "stable": bool(rho < 1.0), "residual": resid,
-                    "converged": bool(resid < 1e-6), "limit_cycle": bool(moving[i])})
+                    "converged": bool(resid < 1e-6),
+                    "limit_cycle": bool(moving[i]) if guesses is None else bool(resid >= 1e-6)})
     return out
 
 
