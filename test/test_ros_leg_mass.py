@@ -51,8 +51,10 @@ def test_leg_mass_walker_settles_on_commanded_speeds_across_processes(ros, tmp_p
                 f"TOP rates {w.rates()[:19]} vs {first.equilibrium['top_pitch_rate']:.3f}"
             seen = len(w.tops)
             w.send_speed(second.equilibrium["forward_speed"])
-            probe.wait_for(lambda: switch_top(w, second, seen, top_state) is not None, 30, "the switch to v=5", procs)
-            s = switch_top(w, second, seen, top_state)
+            # a controller slower than the probe may take the speed before it answers TOP seen - 1
+            probe.wait_for(lambda: switch_top(w, second, seen - 1, top_state, first) is not None, 30,
+                           "the switch to v=5", procs)
+            s = switch_top(w, second, seen - 1, top_state, first)
             probe.wait_for(lambda: len(w.tops) >= s + 19, 90, "19 TOPs after the switch", procs)
             target = second.equilibrium["top_pitch_rate"]
             assert settled_within(w.rates(), s, target, steps=15), \

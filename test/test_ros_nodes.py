@@ -187,13 +187,16 @@ def controller_proc(env, tmp_path, *params, ns=None, log="walker_dp_controller.l
     return Proc(argv, env, tmp_path / log)
 
 
-def switch_top(w: Walker, policy, after: int, state=lambda top: (joint(top, "stance_pitch", "velocity"),)):
+def switch_top(w: Walker, policy, after: int, state=lambda top: (joint(top, "stance_pitch", "velocity"),),
+               previous=None):
     """Index of the first TOP (from ``after``) answered with ``policy``'s step angle and torque at
     that TOP's ``state(top)`` (default: the planar walker's pitch rate).
 
     A TOP whose command has not reached the probe yet ends the search (None: not known yet), unless
     a later TOP's command has arrived: step_command is one ordered stream, so that one never will
-    (a controller that was down)."""
+    (a controller that was down).  With ``previous`` (the policy switched from), a TOP at which both
+    policies give the same actions says nothing and is passed over: the index returned is the first
+    TOP that only ``policy`` answers that way, and every TOP before it is ``previous``'s answer."""
     by_stamp = {stamp_ns(c): c for c in w.cmds}
     newest = max(by_stamp, default=-1)
     for i in range(after, len(w.tops)):
@@ -203,6 +206,9 @@ def switch_top(w: Walker, policy, after: int, state=lambda top: (joint(top, "sta
                 return None
             continue
         phi, tau = policy.action(*state(w.tops[i]))[:2]
+        if previous is not None and all(math.isclose(a, b, abs_tol=1e-12) for a, b in
+                                        zip(previous.action(*state(w.tops[i]))[:2], (phi, tau))):
+            continue
         if math.isclose(joint(c, "hip_pitch"), phi, abs_tol=1e-12) and \
                 math.isclose(joint(c, "stance_pitch", "effort"), tau, abs_tol=1e-12):
             return i
