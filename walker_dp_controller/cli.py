@@ -127,9 +127,15 @@ def cmd_solve(args):
         kw["params"] = params
     opts = SolverOptions(discount=args.discount, method=args.method)
     problem = mod.problem(args.model, **kw)
+    if args.refine:
+        try:
+            problem = problem.refined(_refinements(args.refine, problem))
+        except ValueError as e:
+            raise CliError(str(e)) from None
     if args.vertical_out:
         if args.model != "torso":
             raise CliError("--vertical-out goes with --model torso (torso-vertical solves on its table)")
+        kw["grid"] = problem.grid          # the vertical set solves on the (refined) torso table
         done, _ = design_libraries([problem, mod.problem("torso-vertical", **kw)], velocities,
                                    [args.out, args.vertical_out], opts, progress=not args.quiet)
     else:
@@ -139,6 +145,23 @@ def cmd_solve(args):
               f"solves: {sum(timings['solve_seconds']):.2f} s for {len(pols)} {pols[0].model} policies; "
               f"wrote {out}")
     return 0
+
+
+def _refinements(items, problem) -> list:
+    """``--refine AXIS=K`` entries as (axis, K) pairs (CliError naming the valid axes on bad input)."""
+    valid = ", ".join(problem.refinable_axes())
+    out = []
+    for item in items:
+        name, sep, text = item.partition("=")
+        try:
+            k = int(text)
+        except ValueError:
+            k = None
+        if not sep or k is None or k < 1:
+            raise CliError(f"--refine looks like AXIS=K with an integer K >= 1, got {item!r}; "
+                           f"axes of --model {problem.model}: {valid}")
+        out.append((name, k))
+    return out
 
 
 def cmd_solve_stand(args):
@@ -343,6 +366,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--vertical-out", metavar="DIR",
                    help="with --model torso: also solve torso-vertical into DIR from the same transition "
                         "table (how the shipped torso and torso_vertical sets are made)")
+    s.add_argument("--refine", action="append", default=[], metavar="AXIS=K",
+                   help="solve with one state or action axis K times finer (repeatable), AXIS a name of the "
+                        "model's step-map contract, e.g. --refine step_angle=2 --refine pitch_rate=2 "
+                        "(a count of n points becomes (n-1)K+1, a step becomes step/K)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
 
     ss = command("solve-stand", cmd_solve_stand, "solve the 1 ms standing law (planar or torso walker) "

@@ -8,7 +8,9 @@ a frozen dataclass deriving from :class:`Problem`:
 member               meaning
 ===================  ==========================================================
 ``params``           the model's frozen params dataclass (SI units)
-``grid``             the grid spec: ``state_grid(params)``, ``to_dict()``
+``grid``             the grid spec: ``state_grid(params)``, ``to_dict()``,
+                     ``axis_fields`` (state/action name -> the field that sets
+                     its resolution; see :func:`refine_grid`)
 ``weights``          :class:`~walker_dp_controller.dp.costs.CostWeights`
 ``model``            the walker name written into the policy files
 ``state_names``      Poincare state at TOP, in table order
@@ -57,6 +59,8 @@ model)``
 ===========================  ==================================================
 """
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -152,6 +156,26 @@ def step_json(model, names, state: dict, action: dict, params, extra=()) -> dict
             "step_time": num(result.step_time), "fell": fell, "reason": model.REASONS[int(result.reason)]}
 
 
+def refine_grid(spec, axis_name: str, k: int):
+    """``spec`` (a frozen grid-spec dataclass) with the axis ``axis_name`` made ``k`` times finer.
+
+    The spec's ``axis_fields`` maps each state or action name to the field
+    that sets its resolution: an int field is a point count over a fixed
+    range (n -> (n - 1) k + 1, every old node kept), a float field a step
+    (step -> step / k).  ValueError for an unknown name or k < 1.
+    """
+    fields = spec.axis_fields
+    if axis_name not in fields:
+        raise ValueError(f"unknown axis {axis_name!r}; refinable axes: {', '.join(fields)}")
+    if int(k) != k or k < 1:
+        raise ValueError(f"refinement factor of {axis_name} must be an integer >= 1, got {k}")
+    k = int(k)
+    field = fields[axis_name]
+    old = getattr(spec, field)
+    new = (old - 1) * k + 1 if isinstance(old, int) else round(old / k, 12)
+    return replace(spec, **{field: new})
+
+
 class Problem:
     """Base of the walkers' DP problems: the shared cost and design hooks.
 
@@ -205,6 +229,23 @@ class Problem:
         return c
 
     # -- the design pipeline's hooks ----------------------------------------
+    def refinable_axes(self) -> tuple:
+        """The state and action names whose resolution ``refined`` can change (default: the grid's)."""
+        return tuple(self.grid.axis_fields)
+
+    def refined(self, refinements) -> "Problem":
+        """This problem on a finer grid: ``refinements`` are (axis name, factor k) pairs, applied in turn.
+
+        ValueError naming the valid axes for an unknown one (or one this
+        walker does not search, :meth:`refinable_axes`) or k < 1.
+        """
+        grid, valid = self.grid, self.refinable_axes()
+        for name, k in refinements:
+            if name not in valid:
+                raise ValueError(f"unknown axis {name!r} for {self.model}; refinable axes: {', '.join(valid)}")
+            grid = refine_grid(grid, name, k)
+        return replace(self, grid=grid)
+
     def weights_dict(self) -> dict:
         """The weights that enter this walker's cost."""
         if self.uses_torso_weight:

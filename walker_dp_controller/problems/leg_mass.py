@@ -71,6 +71,10 @@ class LegMassGridSpec:
     step_angle_step: float = 0.025
     torque_step: float = 0.125
 
+    #: state/action name -> the field setting its resolution (``walker_dp solve --refine``)
+    axis_fields = {"pitch_rate": "n_pitch_rates", "swing_angle": "swing_angle_step",
+                   "swing_rate": "swing_rate_step", "step_angle": "step_angle_step", "ankle_torque": "torque_step"}
+
     def state_grid(self, p: LegMassParams) -> Grid:
         return Grid([np.linspace(0.0, p.max_pitch_rate, self.n_pitch_rates),
                      _axis(self.swing_angle_min, self.swing_angle_max, self.swing_angle_step),

@@ -44,6 +44,9 @@ class PlanarGridSpec:
     step_angle_step: float = 0.01  # rad, step angles step..1-step
     torque_step: float = 0.05      # N m, torques -1..1
 
+    #: state/action name -> the field setting its resolution (``walker_dp solve --refine``)
+    axis_fields = {"pitch_rate": "n_states", "step_angle": "step_angle_step", "ankle_torque": "torque_step"}
+
     def state_grid(self, p: planar.PlanarParams) -> Grid:
         return Grid([np.linspace(0.0, p.max_pitch_rate, self.n_states)])
 

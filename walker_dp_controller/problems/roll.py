@@ -79,6 +79,10 @@ class RollGridSpec:
     step_roll_step: float = 0.05
     torque_step: float = 0.25
 
+    #: state/action name -> the field setting its resolution (``walker_dp solve --refine``)
+    axis_fields = {"pitch_rate": "n_pitch_rates", "roll": "roll_step", "roll_rate": "roll_rate_step",
+                   "step_angle": "step_angle_step", "step_roll": "step_roll_step", "ankle_torque": "torque_step"}
+
     def state_grid(self, p: RollParams) -> Grid:
         return Grid([np.linspace(0.0, p.max_pitch_rate, self.n_pitch_rates),
                      _sym_axis(p.max_roll, self.roll_step), _sym_axis(p.max_roll_rate, self.roll_rate_step)])

@@ -68,6 +68,12 @@ class TorsoGridSpec:
     torque_step: float = 0.2
     refine_levels: int = 3
 
+    #: state/action name -> the field setting its resolution (``walker_dp solve --refine``); the torso
+    #: angle and target axes share the range torso_lo..torso_hi
+    axis_fields = {"pitch_rate": "n_pitch_rates", "torso_angle": "torso_state_step",
+                   "step_angle": "step_angle_step", "ankle_torque": "torque_step",
+                   "torso_target": "torso_target_step"}
+
     def state_grid(self, p: TorsoParams) -> Grid:
         return Grid([np.linspace(0.0, p.max_pitch_rate, self.n_pitch_rates),
                      _axis(self.torso_lo, self.torso_hi, self.torso_state_step)])
@@ -184,6 +190,11 @@ class TorsoProblem(Problem):
     def action_ranges(self) -> tuple:
         """The action grid's ranges; the vertical set holds the torso target at 0."""
         return tuple((float(np.min(a)), float(np.max(a))) for a in self.grid.action_axes(self.params, self.vertical))
+
+    def refinable_axes(self) -> tuple:
+        """The grid's axes; the vertical set holds the torso target at 0 (no torso_target axis to refine)."""
+        names = tuple(self.grid.axis_fields)
+        return tuple(n for n in names if n != "torso_target") if self.vertical else names
 
     def equilibrium_near(self, policy, guess: dict) -> dict:
         """The fixed point from ``guess``'s TOP state (two closed-loop steps, then Newton)."""
