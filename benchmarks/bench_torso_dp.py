@@ -26,8 +26,14 @@ from walker_dp_controller.design import design_libraries
 from walker_dp_controller.problems.torso import VELOCITIES, TorsoGridSpec, TorsoProblem, build_torso_table
 
 
-def peak_rss_mib() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+def peak_rss_mib(who=resource.RUSAGE_SELF) -> float:
+    return resource.getrusage(who).ru_maxrss / 1024.0
+
+
+def cpu_seconds() -> float:
+    """CPU seconds of this process and its (forked table, solve and refinement) workers."""
+    s, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
 
 
 def plain_per_pair_us(n: int = 30, seed: int = 0) -> float:
@@ -55,9 +61,22 @@ def plain_per_pair_us(n: int = 30, seed: int = 0) -> float:
     return (time.perf_counter() - t) / (n * phis.size) * 1e6
 
 
+def _with_workers(problem, n):
+    """``problem`` whose solves and refinement use ``n`` processes."""
+    class Fixed(type(problem)):
+        def solve_workers(self):
+            return n
+
+        def refine(self, table, velocities, solved, options, workers=None):
+            return super().refine(table, velocities, solved, options, workers=n)
+    return Fixed(**{f: getattr(problem, f) for f in problem.__dataclass_fields__})
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--no-baseline", action="store_true", help="skip the per-trajectory baseline")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="processes for the table, the solves and the refinement (default: 2 on 2 cores)")
     args = ap.parse_args(argv)
     g = TorsoGridSpec()
     p = TorsoParams()
@@ -66,16 +85,19 @@ def main(argv=None):
     rss0 = peak_rss_mib()
     torso.reset_profile()
     t0 = time.perf_counter()
-    c0 = time.process_time()
-    table = build_torso_table(p, g)          # what design_libraries does, with the table timed alone
+    c0 = cpu_seconds()
+    table = build_torso_table(p, g, workers=args.workers)   # what design_libraries does, the table timed alone
     table_s = time.perf_counter() - t0
     prof = dict(torso.PROFILE)
-    ((pt, tt), (pv, tv)), _ = design_libraries([TorsoProblem(p, g), TorsoProblem(p, g, vertical=True)],
-                                               VELOCITIES, table=table)
+    problems = [TorsoProblem(p, g), TorsoProblem(p, g, vertical=True)]
+    if args.workers is not None:
+        problems = [_with_workers(pr, args.workers) for pr in problems]
+    ((pt, tt), (pv, tv)), _ = design_libraries(problems, VELOCITIES, table=table)
     tt["table_seconds"] = table_s
     total = time.perf_counter() - t0
-    cpu = time.process_time() - c0
-    print(f"# torso DP benchmark  ({platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d')})")
+    cpu = cpu_seconds() - c0
+    print(f"# torso DP benchmark  ({platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d')}, "
+          f"{args.workers or 'default'} workers)")
     print(f"state grid: {sg.shape[0]} pitch rates x {sg.shape[1]} torso angles = {sg.size} states")
     print(f"actions: {phi.size} step angles x {tau.size} torques x {psid.size} torso targets = "
           f"{phi.size * tau.size * psid.size} ({sg.size * phi.size * tau.size * psid.size:,} state-action pairs)")
@@ -90,7 +112,8 @@ def main(argv=None):
               f"equilibria {tm['equilibrium_seconds']:.2f} s")
     print(f"{len(pt)} + {len(pv)} policies, total  : {total:8.2f} s wall, {cpu:.2f} s CPU "
           f"(one table, both sets, refinement, equilibria)")
-    print(f"peak resident memory      : {peak_rss_mib():8.1f} MiB (process start: {rss0:.1f} MiB)")
+    print(f"peak resident memory      : {peak_rss_mib():8.1f} MiB (process start: {rss0:.1f} MiB; "
+          f"largest worker {peak_rss_mib(resource.RUSAGE_CHILDREN):.1f} MiB)")
     if not args.no_baseline:
         fast = tt["table_seconds"] / (sg.size * phi.size * tau.size * psid.size) * 1e6
         plain = plain_per_pair_us()

@@ -148,3 +148,19 @@ def test_refinement_with_a_short_list_of_table_actions_is_still_exact(table):
     for (V1, a1, _), (V2, a2, _) in zip(full, short):
         np.testing.assert_allclose(V2, V1, rtol=1e-9)
         np.testing.assert_allclose(a2, a1)
+
+
+def test_table_and_refinement_do_not_depend_on_the_worker_split():
+    """Both cores: the table's groups and the refinement's velocities split over processes, same numbers."""
+    one, two = (build_torso_table(P, TINY, workers=w) for w in (1, 2))
+    for name in ("next_state", "step_time", "failed", "reason", "index", "weight", "torso_rate"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name), err_msg=name)
+    prob = TorsoProblem(P, TINY)
+    vs = [1.0, 2.5, 4.0]
+    solved = [solve(one, prob.cost(prob.cost_terms(one), v), SolverOptions())[:2] for v in vs]
+    serial = prob.refine(one, vs, solved, SolverOptions(), workers=1)
+    forked = prob.refine(one, vs, solved, SolverOptions(), workers=2)
+    for (V1, a1, i1), (V2, a2, i2) in zip(serial, forked):
+        np.testing.assert_array_equal(V1, V2)
+        np.testing.assert_array_equal(a1, a2)
+        assert i1 == i2

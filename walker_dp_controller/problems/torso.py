@@ -30,6 +30,7 @@ from walker_sim.models.torso import TorsoParams
 from ..closed_loop import ClosedLoopRun, Loop
 from ..dp import costs
 from ..dp.grid import Grid, tensor_product
+from ..dp.parallel import default_workers, fork_map
 from ..dp.solver import SolverOptions, TransitionTable, improved, sparse_values
 from .base import (PAPER_VELOCITIES, STEP_COLUMN, TIME_SPEED_COLUMNS, TORQUE_COLUMN, V_COLUMNS, Problem,
                    clip_actions, format_rows, planar_row, step_json)
@@ -88,13 +89,27 @@ class TorsoGridSpec:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
+def _groups_job(ctx, bounds):
+    """step_groups over the groups ``bounds`` = (lo, hi) of a table build: (arrays, profile)."""
+    w, ps, tq, pd, phi, params, dtype, chunk = ctx
+    lo, hi = bounds
+    torso.reset_profile()
+    res = torso.step_groups(w[lo:hi], ps[lo:hi], tq[lo:hi], pd[lo:hi], phi, params, dtype=dtype, chunk=chunk)
+    return tuple(res), dict(torso.PROFILE)
+
+
 def build_torso_table(params: TorsoParams, grid: TorsoGridSpec, vertical: bool = False,
-                      dtype=np.float32, chunk: int = 100_000, progress=None) -> TransitionTable:
+                      dtype=np.float32, chunk: int = 100_000, progress=None,
+                      workers: int | None = None) -> TransitionTable:
     """Transition table over the state grid x action set, by the vectorised step map.
 
     One phase-1 integration per (state, torque, target) serves every step
-    angle.  Actions are ordered as the tensor product (step angle, torque,
-    target), C order, as :func:`walker_dp_controller.dp.solver.build_table`.
+    angle.  The (state, torque, target) groups are split over ``workers``
+    forked processes (default :func:`~walker_dp_controller.dp.parallel.default_workers`);
+    the result does not depend on the split (tested).  Actions are ordered
+    as the tensor product (step angle, torque, target), C order, as
+    :func:`walker_dp_controller.dp.solver.build_table`.  ``torso.PROFILE``
+    gets the workers' phase times summed.
     """
     sg = grid.state_grid(params)
     phi, tau, psid = grid.action_axes(params, vertical)
@@ -108,8 +123,16 @@ def build_torso_table(params: TorsoParams, grid: TorsoGridSpec, vertical: bool =
     gs = np.repeat(np.arange(S), NT * NP)
     gt = np.tile(np.repeat(np.arange(NT), NP), S)
     gd = np.tile(np.arange(NP), S * NT)
-    res = torso.step_groups(states[gs, 0], states[gs, 1], tau[gt], psid[gd], phi, params,
-                            dtype=dtype, chunk=chunk)
+    G = gs.size
+    n_jobs = max(1, default_workers() if workers is None else workers)
+    cuts = np.linspace(0, G, n_jobs + 1).astype(int)
+    parts = fork_map(_groups_job, list(zip(cuts[:-1], cuts[1:])),
+                     (states[gs, 0], states[gs, 1], tau[gt], psid[gd], phi, params, dtype, chunk), n_jobs)
+    res = torso.TorsoStepResult(*(np.concatenate([pt[0][k] for pt in parts]) for k in range(len(parts[0][0]))))
+    torso.reset_profile()
+    for pt in parts:
+        for key, val in pt[1].items():
+            torso.PROFILE[key] += val
 
     def to_sa(a):  # (S*NT*NP, F) -> (S, A) with A in C order (phi, tau, psid)
         return a.reshape(S, NT, NP, F).transpose(0, 3, 1, 2).reshape(S, F * NT * NP)
@@ -168,9 +191,17 @@ class TorsoProblem(Problem):
             return restrict_table(table, 0.0)
         return table
 
-    def refine(self, table, velocities, solved, options) -> list:
+    def solve_workers(self) -> int:
+        return default_workers()
+
+    def refine(self, table, velocities, solved, options, workers: int | None = None) -> list:
+        """:func:`refine_policies`, the velocities split over ``workers`` forked processes."""
         if self.grid.refine_levels > 0:
-            refined = refine_policies(self, table, velocities, solved, options)
+            n = max(1, min(len(velocities), default_workers() if workers is None else workers))
+            parts = np.array_split(np.arange(len(velocities)), n)
+            done = fork_map(_refine_job, [p for p in parts if p.size], (self, table, list(velocities),
+                                                                       list(solved), options), n)
+            refined = [r for part in done for r in part]
         else:
             refined = [(V, table.actions[pi], 0) for V, pi in solved]
         return [(V, acts, {"refine_iterations": int(it)}) for V, acts, it in refined]
@@ -199,6 +230,11 @@ class TorsoProblem(Problem):
     def equilibrium_near(self, policy, guess: dict) -> dict:
         """The fixed point from ``guess``'s TOP state (two closed-loop steps, then Newton)."""
         return equilibria([policy], self.params, guesses=[self.fixed_point(guess)[0]], n_iterate=2)[0]
+
+
+def _refine_job(ctx, which):
+    problem, table, velocities, solved, options = ctx
+    return refine_policies(problem, table, [velocities[i] for i in which], [solved[i] for i in which], options)
 
 
 def problem(name: str = "torso", **kwargs) -> TorsoProblem:
