@@ -26,8 +26,8 @@ from walker_dp_controller.design import design_libraries
 from walker_dp_controller.problems.torso import VELOCITIES, TorsoGridSpec, TorsoProblem, build_torso_table
 
 
-def peak_rss_mib(who=resource.RUSAGE_SELF) -> float:
-    return resource.getrusage(who).ru_maxrss / 1024.0
+def peak_rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def cpu_seconds() -> float:
@@ -112,8 +112,7 @@ def main(argv=None):
               f"equilibria {tm['equilibrium_seconds']:.2f} s")
     print(f"{len(pt)} + {len(pv)} policies, total  : {total:8.2f} s wall, {cpu:.2f} s CPU "
           f"(one table, both sets, refinement, equilibria)")
-    print(f"peak resident memory      : {peak_rss_mib():8.1f} MiB (process start: {rss0:.1f} MiB; "
-          f"largest worker {peak_rss_mib(resource.RUSAGE_CHILDREN):.1f} MiB)")
+    print(f"peak resident memory      : {peak_rss_mib():8.1f} MiB (process start: {rss0:.1f} MiB)")
     if not args.no_baseline:
         fast = tt["table_seconds"] / (sg.size * phi.size * tau.size * psid.size) * 1e6
         plain = plain_per_pair_us()

@@ -153,21 +153,28 @@ def main(argv=None) -> int:
     return 0
 
 
-def markdown(report: dict, k: int) -> str:
-    lines = []
-    for n, axes in report.items():
-        keys = list(next(iter(axes.values()))["shift"])
-        lines += [f"### {n}", "", "| axis refined x%d | " % k + " | ".join(
-            {"top_pitch_rate": "TOP rate shift (rad/s)", "torso_angle": "torso target shift (rad)",
-             "step_roll": "step roll shift (rad)"}[key] for key in keys) + " | solve (s) |",
-            "|---|" + "---:|" * (len(keys) + 1)]
-        for axis, cell in axes.items():
-            vals = " | ".join((f"**{cell['shift'][key][0]:.3f}**" if cell['shift'][key][0] > 0.02
-                               else f"{cell['shift'][key][0]:.3f}") + f" (v = {cell['shift'][key][1]:g})"
-                              for key in keys)
-            lines.append(f"| {axis} | {vals} | {cell['seconds']:.0f} |")
-        lines.append("")
+HEADS = {"top_pitch_rate": "TOP rate shift (rad/s)", "torso_angle": "torso target shift (rad)",
+         "step_roll": "step roll shift (rad)"}
+
+
+def table(cells: dict, k: int) -> str:
+    """The markdown table of one walker's cells: per axis the largest shift of each key and where (bold > 0.02)."""
+    keys = list(next(iter(cells.values()))["shift"])
+    lines = [f"| axis refined {k}x | " + " | ".join(HEADS[key] for key in keys) + " | solve (s, wall) |",
+             "|---|" + "---:|" * (len(keys) + 1)]
+    for axis, cell in cells.items():
+        vals = []
+        for key in keys:
+            d, v = cell["shift"][key]
+            txt = f"{d:.3f} (v = {v:g})" if cell.get("note") is None else f"0 ({cell['note']})"
+            vals.append(f"**{txt}**" if d > 0.02 else txt)
+        secs = f"{cell['seconds']:.0f}" if cell["seconds"] else "n/a"
+        lines.append(f"| {axis} | " + " | ".join(vals) + f" | {secs} |")
     return "\n".join(lines)
+
+
+def markdown(report: dict, k: int) -> str:
+    return "\n\n".join(f"### {n}\n\n{table(cells, k)}" for n, cells in report.items()) + "\n"
 
 
 if __name__ == "__main__":

@@ -21,7 +21,6 @@ the planar walker.
 """
 from __future__ import annotations
 
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -34,6 +33,7 @@ from walker_sim.models.leg_mass import LegMassParams
 from ..closed_loop import Loop
 from ..dp import costs
 from ..dp.grid import Grid, tensor_product
+from ..dp.parallel import default_workers
 from ..dp.solver import TransitionTable
 from .base import (PAPER_VELOCITIES, STEP_COLUMN, TIME_SPEED_COLUMNS, TORQUE_COLUMN, V_COLUMNS, Problem,
                    check_limits, clip_actions, format_rows, planar_row, step_json)
@@ -104,8 +104,6 @@ def _table_job(bounds):
             time.perf_counter() - t)
 
 
-def default_workers() -> int:
-    return max(1, min(2, os.cpu_count() or 1))
 
 
 def build_leg_mass_table(params: LegMassParams = LegMassParams(), grid: LegMassGridSpec = LegMassGridSpec(),

@@ -34,7 +34,6 @@ mask is ``table.left_box``.
 """
 from __future__ import annotations
 
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -47,6 +46,7 @@ from walker_sim.models.roll import RollParams
 from ..closed_loop import ClosedLoopRun, Loop, run_tops
 from ..dp import costs
 from ..dp.grid import Grid, tensor_product
+from ..dp.parallel import default_workers
 from ..dp.solver import TransitionTable
 from .base import (PAPER_VELOCITIES, STEP_COLUMN, TIME_SPEED_COLUMNS, TORQUE_COLUMN, V_COLUMNS, Problem,
                    check_limits, clip_actions, format_rows, planar_row, step_json)
@@ -142,8 +142,6 @@ def _run_groups(w, ph, rh, tq, s, r, p, dtype, workers):
     return arrays, prof
 
 
-def default_workers() -> int:
-    return max(1, min(2, os.cpu_count() or 1))
 
 
 def build_roll_table(params: RollParams = RollParams(), grid: RollGridSpec = RollGridSpec(),
