@@ -87,3 +87,27 @@ def test_unknown_method_is_refused(coarse_planar):
     problem, table, terms = coarse_planar
     with pytest.raises(ValueError, match="unknown DP method"):
         solve(table, problem.cost(terms, 1.0), SolverOptions(method="magic"))
+
+
+def _square(context, job):
+    return context * job * job
+
+
+def _fork_map_in(queue):
+    from walker_dp_controller.dp import parallel
+    queue.put((parallel.default_workers(), parallel.fork_map(_square, [1, 2, 3], context=2, workers=2)))
+
+
+def test_fork_map_runs_in_process_inside_a_daemonic_worker():
+    """A sweep cell runs in a Dask worker (a daemonic process, which may not fork): fork_map there runs
+    its jobs in that process with the same results, and the default worker count is 1."""
+    import multiprocessing as mp
+    from walker_dp_controller.dp import parallel
+    assert parallel.fork_map(_square, [1, 2, 3], context=2, workers=2) == [2, 8, 18]
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    p = ctx.Process(target=_fork_map_in, args=(q,), daemon=True)
+    p.start()
+    got = q.get(timeout=60)
+    p.join(60)
+    assert got == (1, [2, 8, 18]) and p.exitcode == 0
