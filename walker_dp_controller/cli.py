@@ -44,12 +44,19 @@ def _floats(text: str) -> list:
     return vals
 
 
+def _name_value(item: str):
+    """``NAME=VALUE`` split into (NAME, VALUE text), or None when there is no ``=``."""
+    name, sep, text = item.partition("=")
+    return (name, text) if sep else None
+
+
 def _assignments(items, allowed, what) -> dict:
     out = {}
     for item in items:
-        name, sep, value = item.partition("=")
-        if not sep:
+        pair = _name_value(item)
+        if pair is None:
             raise CliError(f"{what} entries look like NAME=VALUE, got {item!r}; names: {', '.join(allowed)}")
+        name, value = pair
         if name not in allowed:
             raise CliError(f"unknown {what} {name!r}; this model has: {', '.join(allowed)}")
         try:
@@ -84,9 +91,10 @@ def _params(args, mod):
     fields = [f.name for f in dataclasses.fields(base)]
     changes = {}
     for item in args.param:
-        name, sep, text = item.partition("=")
-        if not sep:
+        pair = _name_value(item)
+        if pair is None:
             raise CliError(f"--param looks like NAME=VALUE, got {item!r}; {args.model} has: {', '.join(fields)}")
+        name, text = pair
         if name not in fields:
             raise CliError(f"unknown --param {name!r} for --model {args.model}; its parameters: {', '.join(fields)}")
         kind = type(getattr(base, name))
@@ -118,15 +126,15 @@ def _terrain_design(args, mod):
         if k is not None:
             raise CliError("--terrain-samples goes with --terrain-amplitude A (m)")
         return None
-    if not math.isfinite(a) or a < 0:
-        raise CliError(f"--terrain-amplitude must be a finite height >= 0 m (e.g. 0.02), got {a!r}")
-    if k is not None and k < 1:
-        raise CliError(f"--terrain-samples must be an integer >= 1, got {k}")
+    from .problems.base import TerrainDesign
+    try:
+        design = TerrainDesign(a, TERRAIN_SAMPLES if k is None else k)
+    except ValueError as e:
+        raise CliError(f"--terrain-amplitude / --terrain-samples: {e}") from None
     if not getattr(mod.problem(args.model), "supports_terrain_design", False):
         raise CliError(f"--terrain-amplitude: the terrain-aware design is implemented for --model planar only, "
                        f"not {args.model} (see docs/terrain_design.md)")
-    from .problems.base import TerrainDesign
-    return TerrainDesign(a, TERRAIN_SAMPLES if k is None else k)
+    return design
 
 
 def cmd_solve(args):
@@ -175,12 +183,12 @@ def _refinements(items, problem) -> list:
     valid = ", ".join(problem.refinable_axes())
     out = []
     for item in items:
-        name, sep, text = item.partition("=")
+        name, text = _name_value(item) or (item, "")
         try:
             k = int(text)
         except ValueError:
             k = None
-        if not sep or k is None or k < 1:
+        if k is None or k < 1:
             raise CliError(f"--refine looks like AXIS=K with an integer K >= 1, got {item!r}; "
                            f"axes of --model {problem.model}: {valid}")
         out.append((name, k))

@@ -173,7 +173,7 @@ class TerrainDesign:
     def __post_init__(self):
         a, k = self.amplitude, self.samples
         if isinstance(a, bool) or not isinstance(a, (int, float)) or not math.isfinite(a) or a < 0:
-            raise ValueError(f"terrain amplitude must be a finite number >= 0 m, got {a!r}")
+            raise ValueError(f"terrain amplitude must be a finite height >= 0 m (e.g. 0.02), got {a!r}")
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
             raise ValueError(f"terrain samples must be an integer >= 1, got {k!r}")
 
