@@ -281,6 +281,30 @@ def threshold(ok_fn: Callable, start: float, stop: float, n_scan: int, n_refine:
     return float(s.value[0]), (None if math.isnan(s.fail[0]) else float(s.fail[0]))
 
 
+def outward_scan(n: int, ends, points: int, run: Callable) -> tuple:
+    """The model-mismatch range of ``n`` laws: from scale 1 out to each of ``ends`` (lo, hi) in
+    ``points`` geometric steps ``end ** (k / points)``, each law stopped at its first failure.
+
+    ``run(idx, scale) -> (ok, why)`` walks the laws ``idx`` (still walking) at that scale: ``ok``
+    a bool per law, ``why`` a failure text per law (or None).  Returns ([(lo, hi)] the last
+    scales walked, [(why below, why above)] of the first failing scale, '' where none failed).
+    """
+    best = np.ones((n, 2))
+    why = [["", ""] for _ in range(n)]
+    for side, end in enumerate(ends):
+        active = np.arange(n)
+        for s in end ** (np.arange(1, points + 1) / points):
+            ok, fails = run(active, float(s))
+            ok = np.asarray(ok, dtype=bool)
+            best[active[ok], side] = s
+            for j in np.nonzero(~ok)[0]:
+                why[active[j]][side] = fails[j] if fails is not None else ""
+            active = active[ok]
+            if active.size == 0:
+                break
+    return [(float(lo), float(hi)) for lo, hi in best], [tuple(w) for w in why]
+
+
 def intervals(grid, mask) -> list:
     """Contiguous runs of ``mask`` as (lo, hi) pairs of grid values."""
     out, start = [], None

@@ -63,7 +63,7 @@ import numpy as np
 
 from walker_sim import walkers
 from .core import Figures, PolicyResult, Report, SpecBase, Threshold, by_controller, closed_loop, holds_speed, \
-    lookup_rows, run_on_simulator, scan_thresholds, split_by_controller, unit_noise
+    lookup_rows, outward_scan, run_on_simulator, scan_thresholds, split_by_controller, unit_noise
 
 CONTROLLERS = ("dp",)      # compared by default: the DP tables (``--controllers`` adds the linear laws)
 COLORS = {"dp": "C0", "gain_scheduled": "C1", "lqr": "C2"}
@@ -289,24 +289,11 @@ def _nominal_scan(walker, laws, stars, spec) -> dict:
 
 def _mismatch(walker, laws, stars, kind: str, lo_hi: tuple, spec) -> tuple:
     """(lo, hi) scale walked by every law, and how the first failing scale below / above fails ('' none)."""
-    n = len(laws)
-    ends = np.ones((n, 2))
-    why = [["", ""] for _ in range(n)]
-    for side, end in enumerate(lo_hi):
-        live = np.ones(n, dtype=bool)
-        for s in np.geomspace(1.0, end, spec.mismatch_points + 1)[1:]:
-            idx = np.nonzero(live)[0]
-            if idx.size == 0:
-                break
-            lp = walker.loop(laws, idx, stars[idx], spec.steps, params=walker.scaled(kind, float(s)))
-            ok = holds_speed(lp.alive, lp.states[..., 0], stars[idx, 0], spec.speed_band)
-            for j, p in enumerate(idx):
-                if ok[j]:
-                    ends[p, side] = s
-                else:
-                    live[p] = False
-                    why[p][side] = walker.reason(lp.reason[j]) if not lp.alive[j] else "speed_off_band"
-    return [tuple(e) for e in ends], [tuple(w) for w in why]
+    def run(idx, s):
+        lp = walker.loop(laws, idx, stars[idx], spec.steps, params=walker.scaled(kind, s))
+        ok = holds_speed(lp.alive, lp.states[..., 0], stars[idx, 0], spec.speed_band)
+        return ok, [walker.reason(lp.reason[j]) if not lp.alive[j] else "speed_off_band" for j in range(len(idx))]
+    return outward_scan(len(laws), lo_hi, spec.mismatch_points, run)
 
 
 def _sim_run(walker, law, x_star, impulse, spec) -> bool:

@@ -99,7 +99,7 @@ from walker_sim import perturbations as pert
 from walker_sim.models import torso
 from walker_sim.models.torso import TorsoParams
 from .core import Figures, PolicyResult, Report, SpecBase, by_controller, closed_loop, dash as _r, ge as _ge, \
-    holds_speed, inward as _inward, lookup_rows, run_on_simulator, run_parts, scan_thresholds, split_by_controller, \
+    holds_speed, inward as _inward, lookup_rows, outward_scan, run_on_simulator, run_parts, scan_thresholds, split_by_controller, \
     terrain_walk, unit_noise
 
 P = TorsoParams()
@@ -414,18 +414,10 @@ def _basin_and_thresholds(pols, xs, grids, spec, params):
 
 def _mismatch_range(pols, xs, key, rng, spec, params) -> list:
     """(lo, hi) per policy: the outward geometric scan from 1 to each end of ``rng``, stopped at the first failure."""
-    ends = []
-    for end in rng:
-        best, active = np.ones(len(pols)), np.arange(len(pols))
-        for s in end ** (np.arange(1, spec.mismatch_points + 1) / spec.mismatch_points):
-            sim = pert.ModelMismatch(**{key: float(s)}).apply(params)
-            ok = held(rollout(pols, active, xs[active], spec.steps, sim), xs[active], spec)
-            best[active[ok]] = s
-            active = active[ok]
-            if active.size == 0:
-                break
-        ends.append(best)
-    return [(float(lo), float(hi)) for lo, hi in zip(*ends)]
+    def run(active, s):
+        sim = pert.ModelMismatch(**{key: s}).apply(params)
+        return held(rollout(pols, active, xs[active], spec.steps, sim), xs[active], spec), None
+    return outward_scan(len(pols), rng, spec.mismatch_points, run)[0]
 
 
 def evaluate_library(library, spec: TorsoRobustnessSpec = TorsoRobustnessSpec(), params: TorsoParams = P,
