@@ -82,7 +82,7 @@ def _params(args, mod):
     """The walker's parameters with each ``--param NAME=VALUE`` applied, or None without any.
 
     NAME is any field of the walker's parameters dataclass (``PlanarParams``,
-    ``TorsoParams``, ``RollParams``, ``LegMassParams``, ...); VALUE is read as
+    ``TorsoParams``, ``RollParams``, ...); VALUE is read as
     that field's type and must be finite.
     """
     if not getattr(args, "param", None):

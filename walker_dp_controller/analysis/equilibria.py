@@ -1,14 +1,13 @@
 """Figures of any walker from its policy library: the policy laws' equilibria against v and the schedule.
 
 :func:`plot` is ``walker_dp plot --model MODEL`` for a walker whose problem
-module names this module as its ``ANALYSIS`` (the walker with leg mass):
+module names this module as its ``ANALYSIS``:
 nothing here is written for one walker.  It draws
 
 * ``<policy_dir>_equilibria.png`` (:func:`fig_equilibria`): each policy's
   equilibrium TOP pitch rate, step angle and ankle torque against its design
-  velocity v, beside the paper's planar TOP rates (Section III) — the figure
-  of the leg-mass walker's model page, whose benchmark's ``--figure`` draws it
-  for several leg masses with the same function;
+  velocity v, beside the paper's planar TOP rates (Section III); a benchmark's
+  ``--figure`` draws it for several parameter sets with the same function;
 * ``<policy_dir>_schedule.png``: the closed loop on the walker's 1 ms
   simulator over the velocity schedule (Fig. 6's by default), as the planar
   walker's Fig. 6 (:func:`.planar.fig_schedule`), and its settle table.
