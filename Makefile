@@ -23,10 +23,12 @@ $(STAMP): requirements.txt requirements-dev.txt setup.py package.xml
 	for e in $(VENV)/lib/dp_walker/*; do ln -sf ../lib/dp_walker/$$(basename $$e) $(VENV)/bin/; done
 	touch $(STAMP)
 
-# Two pytest-xdist workers: the tests that start ROS processes form one group (their modules'
-# `pytestmark = pytest.mark.xdist_group("ros")`) and run one at a time on one worker, as in a
-# serial run; the offline tests share the other core.  TEST_WORKERS=0 runs the suite serially.
-TEST_WORKERS ?= 2
+# Serial by default.  TEST_WORKERS=2 runs two pytest-xdist workers: the tests that start ROS
+# processes form one group (their modules' `pytestmark = pytest.mark.xdist_group("ros")`) and run
+# one at a time on one worker, the offline modules on the other (12.5 min instead of about 17 on
+# 2 cores), but with both cores busy the ROS tests' probes can fall behind the 1 kHz hip_state
+# (one fresh-clone run of two timed out waiting for it), so it is not the default.
+TEST_WORKERS ?= 0
 test: $(STAMP)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup test
 

@@ -1,6 +1,6 @@
-"""Suite-wide: how ``make test`` shares the tests between its two pytest-xdist workers.
+"""Suite-wide: how ``TEST_WORKERS=2 make test`` shares the tests between two pytest-xdist workers.
 
-It runs ``pytest -n 2 --dist loadgroup``.  The modules that start ROS processes carry
+It runs ``pytest -n 2 --dist loadgroup`` (``make test`` alone is serial).  The modules that start ROS processes carry
 ``pytestmark = pytest.mark.xdist_group("ros")`` (test_architecture checks it): they run one
 test at a time on one worker.  Every other module is a group of its own, so its
 module-scoped fixtures (a robustness run, a sweep, a solved table) are computed once, on

@@ -185,7 +185,7 @@ _STARTS_PROCESSES = ("sim_proc", "controller_proc", "Proc", "exe")
 
 
 def test_every_test_module_that_starts_ros_processes_is_in_the_one_at_a_time_group():
-    """``make test`` runs two xdist workers; ROS tests must not overlap (fixed domains, CPU-timed probes)."""
+    """``TEST_WORKERS=2 make test`` runs two xdist workers; ROS tests must not overlap (fixed domains, CPU-timed probes)."""
     missing = []
     for path in sorted((ROOT / "test").glob("test_*.py")):
         tree = ast.parse(path.read_text())
