@@ -97,10 +97,9 @@ class ReadReport:
     @property
     def lost_per_topic(self) -> dict:
         """Messages known to be lost, per topic (from the expected counts or the indexes)."""
-        if self.expected_per_topic is not None:
-            return {t: max(0, n - self.per_topic.get(t, 0))
-                    for t, n in self.expected_per_topic.items()}
-        return dict(self.lost_in_damage)
+        if self.expected_per_topic is None:
+            return dict(self.lost_in_damage)
+        return {t: max(0, n - self.per_topic.get(t, 0)) for t, n in self.expected_per_topic.items()}
 
     @property
     def lost_messages(self) -> int:
@@ -118,10 +117,8 @@ class ReadReport:
             lines.append("no valid summary/footer: the recorder did not finish this file "
                          "(killed?) or its end is damaged")
         lines += ["lost: " + d.describe() for d in self.damage]
-        lost = {t: n for t, n in self.lost_per_topic.items() if n}
-        if lost:
-            src = ("expected counts" if self.expected_per_topic is not None
-                   else "damaged chunks' indexes")
+        if lost := {t: n for t, n in self.lost_per_topic.items() if n}:
+            src = "expected counts" if self.expected_per_topic is not None else "damaged chunks' indexes"
             lines.append(f"lost messages ({src}): "
                          + ", ".join(f"{t}: {n}" for t, n in sorted(lost.items())))
         if self.expected_per_topic is None and not self.complete:
@@ -137,8 +134,7 @@ def resolve_bag(bag) -> tuple:
         return path.parent, path
     if not path.is_dir():
         raise BagNotFoundError(f"no bag at {path}: give a bag directory or an .mcap file")
-    info = read_metadata_yaml(path) or {}
-    names = [Path(p).name for p in info.get("relative_file_paths", []) or []]
+    names = [Path(p).name for p in (read_metadata_yaml(path) or {}).get("relative_file_paths") or []]
     for p in [path / n for n in names + [f"{path.name}_0.mcap"]] + sorted(path.glob("*.mcap")):
         if p.is_file():
             return path, p
@@ -150,9 +146,8 @@ def _record_at(f, pos: int, size: int) -> tuple:
     """(record, offset after it) of the record at ``pos`` of a file of ``size`` bytes;
     raises one of DAMAGE_ERRORS."""
     f.seek(pos)
-    record = next(StreamReader(f, skip_magic=True, emit_chunks=True,
-                               record_size_limit=size - pos).records)
-    return record, f.tell()
+    reader = StreamReader(f, skip_magic=True, emit_chunks=True, record_size_limit=size - pos)
+    return next(reader.records), f.tell()
 
 
 class BagReader:
@@ -181,9 +176,8 @@ class BagReader:
             self.report = ReadReport(str(self.mcap_path))
             with open(self.mcap_path, "rb") as f:
                 self._read_summary(f, self.report)
-            if not self.channels:      # no summary: the channels are in the chunks
-                for _ in self.raw_messages():
-                    pass
+            for _ in () if self.channels else self.raw_messages():   # else they are in the chunks
+                pass
         return {ch.topic: self.topic_info(cid) for cid, ch in sorted(self.channels.items())}
 
     def topic_info(self, cid: int) -> TopicInfo:
@@ -193,8 +187,7 @@ class BagReader:
         sch = self.schemas.get(ch.schema_id)
         type_hash = ch.metadata.get("topic_type_hash", "")
         try:
-            definition = sch and MessageDefinition(sch.name, sch.encoding, sch.data.decode(),
-                                                   type_hash)
+            definition = sch and MessageDefinition(sch.name, sch.encoding, sch.data.decode(), type_hash)
         except UnicodeDecodeError:
             definition = None
         try:
@@ -217,8 +210,7 @@ class BagReader:
         report = self.report = ReadReport(str(self.mcap_path))
         per_topic, orphans, infos = report.per_topic, {}, {}
         for cid, seq, log, pub, data in self._scan(report):
-            info = infos.get(cid)
-            if info is None:
+            if (info := infos.get(cid)) is None:
                 if cid not in self.channels:
                     orphans[cid] = orphans.get(cid, 0) + 1
                     continue
@@ -278,20 +270,20 @@ class BagReader:
         """Yield (channel id, sequence, log time, publish time, data) of every readable
         message in file order, recording schemas, channels and damage on the way."""
         with open(self.mcap_path, "rb") as f:
+            limit = self.mcap_path.stat().st_size
             try:
                 read_magic(ReadDataStream(f))
             except DAMAGE_ERRORS:
-                report.damage.append(Damage(0, self.mcap_path.stat().st_size, "file",
-                                            "not an MCAP file (bad or missing magic)"))
+                report.damage.append(Damage(0, limit, "file", "not an MCAP file (bad or missing magic)"))
                 return
             self._read_summary(f, report)
-            pos, limit = MAGIC_SIZE, self.mcap_path.stat().st_size
-            bad_chunk = None   # the damaged chunk the next message indexes belong to
+            pos, bad_chunk = MAGIC_SIZE, None   # the damaged chunk the next message indexes belong to
             while pos < limit:   # a file cut right after a record ends here without damage
                 try:
                     record, end = _record_at(f, pos, limit)
                 except DAMAGE_ERRORS as exc:
-                    pos = self._damaged_record(f, pos, limit, exc, report)
+                    report.damage.append(dmg := _damaged_record(f, pos, limit, exc))
+                    pos = dmg.offset + dmg.length
                     continue
                 if isinstance(record, (DataEnd, Footer)):
                     return
@@ -314,33 +306,29 @@ class BagReader:
                 for r in records:
                     if isinstance(r, Message):
                         yield r.channel_id, r.sequence, r.log_time, r.publish_time, r.data
-                    elif isinstance(r, Schema):
-                        self.schemas[r.id] = r
-                    elif isinstance(r, Channel):
-                        self.channels[r.id] = r
+                    elif isinstance(r, (Schema, Channel)):
+                        (self.schemas if isinstance(r, Schema) else self.channels)[r.id] = r
                 pos = end
 
-    @staticmethod
-    def _damaged_record(f, pos: int, limit: int, exc, report: ReadReport) -> int:
-        """Record the stretch from ``pos`` to the next chunk that checks (or to ``limit``);
-        returns where reading goes on."""
-        nxt = _next_good_chunk(f, pos + 1, limit)
-        dmg = Damage(pos, (limit if nxt is None else nxt) - pos, "tail" if nxt is None else "record",
-                     f"unreadable record framing ({exc})")
-        head = ReadDataStream(f)
-        f.seek(pos)
-        try:   # what the record's header still says: opcode, length and a chunk's time range
-            op, length = head.read1(), head.read8()
-            if pos + head.count + length > limit:
-                dmg.reason = f"record (opcode 0x{op:02x}) of {length} bytes runs past the end of the file"
-            if op == Opcode.CHUNK and (start := head.read8()) <= (stop := head.read8()):
-                dmg.start_ns, dmg.end_ns = start, stop
-                dmg.reason += " (a chunk: the one being written when the file was cut?)"
-        except DAMAGE_ERRORS:
-            if head.count < 9:
-                dmg.reason = "file ends inside a record header"
-        report.damage.append(dmg)
-        return dmg.offset + dmg.length
+
+def _damaged_record(f, pos: int, limit: int, exc) -> Damage:
+    """The unreadable stretch from ``pos`` to the next chunk that checks (or to ``limit``)."""
+    nxt = _next_good_chunk(f, pos + 1, limit)
+    dmg = Damage(pos, (limit if nxt is None else nxt) - pos, "tail" if nxt is None else "record",
+                 f"unreadable record framing ({exc})")
+    head = ReadDataStream(f)
+    f.seek(pos)
+    try:   # what the record's header still says: opcode, length and a chunk's time range
+        op, length = head.read1(), head.read8()
+        if pos + head.count + length > limit:
+            dmg.reason = f"record (opcode 0x{op:02x}) of {length} bytes runs past the end of the file"
+        if op == Opcode.CHUNK and (start := head.read8()) <= (stop := head.read8()):
+            dmg.start_ns, dmg.end_ns = start, stop
+            dmg.reason += " (a chunk: the one being written when the file was cut?)"
+    except DAMAGE_ERRORS:
+        if head.count < 9:
+            dmg.reason = "file ends inside a record header"
+    return dmg
 
 
 def _next_good_chunk(f, pos: int, limit: int) -> int | None:
@@ -362,5 +350,4 @@ def _next_good_chunk(f, pos: int, limit: int) -> int | None:
 def read_bag(bag, topics=None) -> tuple:
     """All readable messages of ``bag`` and the :class:`ReadReport` (convenience)."""
     reader = BagReader(bag)
-    msgs = list(reader.messages(topics))
-    return msgs, reader.report
+    return list(reader.messages(topics)), reader.report
