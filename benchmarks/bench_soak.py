@@ -51,16 +51,20 @@ def rss_mib(pid: int) -> float:
     return float("nan")
 
 
-def count_mcap(bag: Path) -> dict:
-    """Messages per topic, by reading every message record of the bag's MCAP files."""
+def count_mcap(bag: Path) -> tuple:
+    """(messages per topic, by reading every message record of the bag's MCAP files; chunks,
+    from their summaries)."""
     from mcap.reader import make_reader
     counts: dict = {}
+    chunks = 0
     for f in sorted(bag.glob("*.mcap")):
         with open(f, "rb") as fh:
             reader = make_reader(fh)
             for _schema, channel, _msg in reader.iter_messages():
                 counts[channel.topic] = counts.get(channel.topic, 0) + 1
-    return counts
+            summary = reader.get_summary()
+            chunks += summary.statistics.chunk_count if summary and summary.statistics else 0
+    return counts, chunks
 
 
 def main(argv=None) -> int:
@@ -133,7 +137,7 @@ def main(argv=None) -> int:
         procs["walker_dp_controller"].stop()
         rec_rc = procs["walker_record"].stop(timeout=120)
         t0 = time.monotonic()
-        recorded = count_mcap(bag)
+        recorded, chunks = count_mcap(bag)
         scan_s = time.monotonic() - t0
     finally:
         for p in procs.values():
@@ -150,7 +154,7 @@ def main(argv=None) -> int:
     lost = {t: n - recorded.get(t, 0) for t, n in published.items()}
     total = sum(published.values())
     print(f"messages              {total} published, {sum(recorded.values())} in the bag "
-          f"(scanned in {scan_s:.0f} s); lost per topic: {lost}")
+          f"in {chunks} chunks (scanned in {scan_s:.0f} s); lost per topic: {lost}")
     for k, series in rss.items():
         if series:
             steps = [b - a for a, b in zip(series, series[1:])]

@@ -24,7 +24,7 @@ from .metadata import (METADATA_FILE, ROS_DISTRO, bag_metadata, dump_qos_profile
                        serialize_metadata, write_metadata_yaml)
 from .msgdefs import MessageDefinition, message_definition, normalize_type_name
 
-DEFAULT_CHUNK_SIZE = 32 * 1024   # bytes of uncompressed records per chunk
+DEFAULT_CHUNK_SIZE = 128 * 1024  # bytes of uncompressed records per chunk (docs/recording.md)
 LIBRARY = f"dp_walker walker_sim.bag ({LIBRARY_IDENTIFIER})"
 _NO_TIME = (1 << 64) - 1
 
