@@ -11,7 +11,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_LOG_DIR ?= $(CURDIR)/log/ros
 export MPLBACKEND := Agg
 
-.PHONY: venv test demo bench bench-compare soak policies figures robustness sweep clean
+.PHONY: venv test test-slow test-all demo bench bench-compare soak policies figures robustness sweep clean
 
 venv: $(STAMP)
 
@@ -23,14 +23,24 @@ $(STAMP): requirements.txt requirements-dev.txt setup.py package.xml
 	for e in $(VENV)/lib/dp_walker/*; do ln -sf ../lib/dp_walker/$$(basename $$e) $(VENV)/bin/; done
 	touch $(STAMP)
 
+# The suite in two tiers (test/conftest.py): `make test` runs every test not marked `slow`, within
+# 10 minutes on 2 cores; `make test-slow` runs the slow end-to-end ones (each walker's robustness
+# report, sweep and walks over ROS); CI (.ci/run) runs both, `make test-all` is everything in one run.
 # Serial by default.  TEST_WORKERS=2 runs two pytest-xdist workers: the tests that start ROS
-# processes form one group (their modules' `pytestmark = pytest.mark.xdist_group("ros")`) and run
-# one at a time on one worker, the offline modules on the other (12.5 min instead of about 17 on
-# 2 cores), but with both cores busy the ROS tests' probes can fall behind the 1 kHz hip_state
-# (one fresh-clone run of two timed out waiting for it), so it is not the default.
+# processes form one group (their modules' `pytestmark` holds `pytest.mark.xdist_group("ros")`) and
+# run one at a time on one worker, the offline modules on the other, but with both cores busy the
+# ROS tests' probes can fall behind the 1 kHz hip_state (one fresh-clone run of two timed out
+# waiting for it), so it is not the default.
 TEST_WORKERS ?= 0
+PYTEST := $(PY) -m pytest -q --strict-markers -n $(TEST_WORKERS) --dist loadgroup
 test: $(STAMP)
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup test
+	$(PYTEST) -m "not slow" test
+
+test-slow: $(STAMP)
+	$(PYTEST) -m slow test
+
+test-all: $(STAMP)
+	$(PYTEST) test
 
 demo: $(STAMP)
 	$(VENV)/bin/walker_demo

@@ -192,8 +192,10 @@ def test_every_test_module_that_starts_ros_processes_is_in_the_one_at_a_time_gro
         calls = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
         if not calls & set(_STARTS_PROCESSES):
             continue
-        marked = any(isinstance(n, ast.Assign) and any(getattr(t, "id", "") == "pytestmark" for t in n.targets)
-                     and ast.unparse(n.value) == "pytest.mark.xdist_group('ros')" for n in tree.body)
+        marks = [ast.unparse(m) for n in tree.body if isinstance(n, ast.Assign)
+                 and any(getattr(t, "id", "") == "pytestmark" for t in n.targets)
+                 for m in (n.value.elts if isinstance(n.value, (ast.List, ast.Tuple)) else [n.value])]
+        marked = "pytest.mark.xdist_group('ros')" in marks
         if not marked:
             missing.append(path.name)
     assert not missing, f"add pytestmark = pytest.mark.xdist_group(\"ros\") to {missing}"

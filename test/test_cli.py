@@ -67,6 +67,7 @@ def test_corrupt_policy_directory_exits_non_zero_naming_the_file(tmp_path):
     assert "v02.50.npz" in p.stderr and "re-run `walker_dp solve`" in p.stderr
 
 
+@pytest.mark.slow
 def test_param_sets_any_field_of_the_walkers_parameters(tmp_path):
     """--param NAME=VALUE on stepmap, solve and equilibria: light legs give the paper's planar step, a
     longer leg changes the step, a library solved with a parameter keeps it, equilibria recompute."""
@@ -105,6 +106,7 @@ def test_simulate_prints_the_settle_table():
     assert all(s["steps_to_settle"] is not None for s in out["segments"])
 
 
+@pytest.mark.slow
 def test_plot_writes_the_figures(tmp_path):
     run("plot", "--model", "planar", "--out", str(tmp_path), "--schedule", "2.5,1", "--hold", "3")
     for name in ("fig3_step_angle.png", "fig4_ankle_torque.png", "fig5_return_maps.png",
@@ -115,6 +117,7 @@ def test_plot_writes_the_figures(tmp_path):
             assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_plot_of_a_walker_without_figures_of_its_own_writes_the_generic_ones(tmp_path):
     """leg_mass names analysis.equilibria: its equilibria against v and the schedule on its 1 ms simulator."""
     p = run("plot", "--model", "leg_mass", "--out", str(tmp_path), "--schedule", "2.5,1", "--hold", "3")
@@ -137,6 +140,7 @@ def test_torso_equilibria_json_keeps_the_planar_keys_and_adds_the_torso_angle(mo
         assert all(r["torso_angle"] == 0.0 for r in rows)
 
 
+@pytest.mark.slow
 def test_torso_stepmap_json():
     out = json.loads(run("stepmap", "--model", "torso", "--state", "pitch_rate=1.0", "torso_angle=0.05",
                          "--action", "step_angle=0.6", "ankle_torque=0.5", "torso_target=0.1",
@@ -150,6 +154,7 @@ def test_torso_stepmap_json():
     assert p.returncode == 2 and "torso_angle" in p.stderr
 
 
+@pytest.mark.slow
 def test_torso_simulate_json_adds_the_torso_columns():
     out = json.loads(run("simulate", "--model", "torso", "--schedule", "5,1", "--hold", "3", "--json").stdout)
     assert out["fell"] is False and len(out["segments"]) == 2

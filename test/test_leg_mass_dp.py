@@ -33,6 +33,7 @@ def _json(capsys, argv):
     return json.loads(capsys.readouterr().out)
 
 
+@pytest.mark.slow
 def test_light_legs_recover_the_papers_planar_equilibria():
     """leg_mass = 1 g: the equilibria at v = 1, 2.5, 5 within 0.03 rad/s of the paper's Section III table."""
     pols, _ = design_library(lp.LegMassProblem(params=lm.LegMassParams(leg_mass=0.001), grid=LIGHT_GRID),
@@ -44,6 +45,7 @@ def test_light_legs_recover_the_papers_planar_equilibria():
         assert abs(e["swing_angle"] - e["step_angle"]) < 2e-3      # the servo has tracked by TOP
 
 
+@pytest.mark.slow
 def test_the_table_is_the_step_map_and_the_workers_do_not_change_it():
     p = lm.LegMassParams()
     one, two = (lp.build_leg_mass_table(p, TINY_GRID, workers=w) for w in (1, 2))

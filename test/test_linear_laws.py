@@ -52,6 +52,7 @@ def libs():
     return {m: PolicyLibrary.load(default_policy_dir(m)) for m in ("torso", "torso-vertical", "roll", "leg_mass")}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["torso", "torso-vertical", "roll", "leg_mass"])
 def test_linear_laws_of_every_walker_keep_the_equilibrium_and_are_stable(libs, model):
     """K is actions x states; the law acts like the table at the equilibrium; the closed loop of the
@@ -98,6 +99,7 @@ def test_roll_laws_place_the_foot_towards_the_fall(libs):
         assert np.all(np.abs(law.K[[0, 2], 1:]) < 1e-6)      # no pitch response to roll (mirror symmetry)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["torso", "roll", "leg_mass"])
 def test_compare_covers_every_walker_and_controller_type(libs, model):
     """walker_dp compare's scenarios on a two-policy library of the walker (coarse basin, short runs)."""

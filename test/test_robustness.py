@@ -204,6 +204,7 @@ def test_cli_refuses_bad_input(argv, msg, capsys, tmp_path):
     assert not (tmp_path / "r.md").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model, figures, words", [
     ("roll", ("robustness_roll_push", "robustness_roll_basin"), ("flat ground", "lateral")),
     # the torso report's own tests are in test_robustness_torso.py; here the held-vertical set,

@@ -72,6 +72,7 @@ def run(request, tmp_path_factory):
     return model, rc, out.read_text() if out.exists() else "", seen.get("results"), buf.getvalue(), out.parent
 
 
+@pytest.mark.slow
 def test_cli_exits_0_and_writes_the_report_and_figures(run):
     model, rc, text, results, stdout, docs = run
     assert rc == 0 and "wrote" in stdout
@@ -83,6 +84,7 @@ def test_cli_exits_0_and_writes_the_report_and_figures(run):
     assert list(results) == list(kinds) and all(len(rows) == 2 for rows in results.values())
 
 
+@pytest.mark.slow
 def test_the_report_has_a_section_per_controller_type(run):
     model, _, text, results, _, _ = run
     kinds = KINDS[model]
@@ -98,6 +100,7 @@ def test_the_report_has_a_section_per_controller_type(run):
     assert "## Basin of attraction\n" not in text and "## Findings\n" not in text
 
 
+@pytest.mark.slow
 def test_the_linear_laws_basin_contains_their_equilibrium(run):
     model, _, _, results, _, _ = run
     for kind in KINDS[model]:
@@ -116,6 +119,7 @@ def test_the_linear_laws_basin_contains_their_equilibrium(run):
     assert [key(r) for r in results["lqr"]] != [key(r) for r in results["dp"]]
 
 
+@pytest.mark.slow
 def test_a_laws_thresholds_are_finite_and_within_the_scan_range(run):
     model, _, _, results, _, _ = run
     spec = _spec(model)
@@ -139,6 +143,7 @@ def test_a_laws_thresholds_are_finite_and_within_the_scan_range(run):
             assert r.terrain_walk is not None and r.terrain_walk.steps[0] is not None
 
 
+@pytest.mark.slow
 def test_the_dp_tables_alone_keep_the_dp_report(run):
     """The DP rows alone (the default ``--controllers``) give the DP tables' report: no per-controller sections."""
     model, _, _, results, _, _ = run

@@ -10,6 +10,8 @@ from walker_dp_controller.problems.roll import policy_actions, run_roll
 from walker_sim import perturbations as pert
 from walker_sim.models import roll
 
+pytestmark = pytest.mark.slow
+
 QUICK = rr.RollRobustnessSpec.quick()
 P = roll.RollParams()
 

@@ -10,6 +10,8 @@ from walker_dp_controller.analysis.robustness.core import controller_laws
 from walker_dp_controller.cli_support import load_library
 from walker_dp_controller.policy import PolicyLibrary
 
+pytestmark = pytest.mark.slow
+
 MODEL = "leg_mass"
 # one policy, tiny scans: each metric's properties hold per policy (the library is the report's, make robustness)
 SPEC = dataclasses.replace(sm.Spec.quick(), steps=4, seeds=1, scan=4, refine=3, sim_check=True, sim_check_v=(2.5,))

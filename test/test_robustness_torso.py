@@ -13,6 +13,8 @@ from walker_sim.models import torso
 from walker_sim.models.torso import TorsoParams
 from walker_sim.simulator import TorsoSimulator
 
+pytestmark = pytest.mark.slow
+
 QUICK = rt.TorsoRobustnessSpec.quick()
 P = TorsoParams()
 

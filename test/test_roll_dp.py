@@ -28,6 +28,7 @@ def tiny_tables():
     return fast, plain
 
 
+@pytest.mark.slow
 def test_fast_table_matches_plain_integration(tiny_tables):
     fast, plain = tiny_tables
     assert fast.n_states == 4 * 3 * 3 and fast.n_actions == 2 * 5 * 5
@@ -42,6 +43,7 @@ def test_fast_table_matches_plain_integration(tiny_tables):
     assert fast.integrated_pairs < 0.6 * fast.n_states * fast.n_actions
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("v", [1.0, 2.5, 5.0])
 def test_fast_path_gives_the_plain_policy(tiny_tables, v):
     fast, plain = tiny_tables

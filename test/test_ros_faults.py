@@ -19,6 +19,7 @@ from walker_sim.ros_msgs import parse_counts
 pytestmark = pytest.mark.xdist_group("ros")
 
 
+@pytest.mark.slow
 def test_controller_killed_and_restarted_mid_walk(ros, tmp_path):
     """SIGKILL the controller while walking: the lockstep sim applies the last good command at
     each TOP after command_timeout and keeps walking; a new controller takes over at the next

@@ -22,7 +22,7 @@ from walker_sim import walkers
 from walker_sim.ros_common import qos_profile
 
 # starts ROS processes: one test at a time, on one pytest-xdist worker (see the Makefile's test target)
-pytestmark = pytest.mark.xdist_group("ros")
+pytestmark = [pytest.mark.xdist_group("ros"), pytest.mark.slow]
 
 MODEL = "leg_mass"
 LIB = PolicyLibrary.load(default_policy_dir(MODEL))

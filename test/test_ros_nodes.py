@@ -476,9 +476,11 @@ def test_real_time_publishes_hip_state_and_clock(ros, tmp_path):
 
 @pytest.mark.parametrize("domain, params, speed_of", [
     (72, ("controller_type:=gain_scheduled",), lambda lib: lib.by_v(2.5).equilibrium["forward_speed"]),
-    (73, ("controller_type:=lqr",), lambda lib: lib.by_v(2.5).equilibrium["forward_speed"]),
-    (74, ("speed_mode:=blend",), lambda lib: 0.5 * (lib.by_v(2.5).equilibrium["forward_speed"]
-                                                    + lib.by_v(3.0).equilibrium["forward_speed"])),
+    pytest.param(73, ("controller_type:=lqr",), lambda lib: lib.by_v(2.5).equilibrium["forward_speed"],
+                 marks=pytest.mark.slow),
+    pytest.param(74, ("speed_mode:=blend",), lambda lib: 0.5 * (lib.by_v(2.5).equilibrium["forward_speed"]
+                                                               + lib.by_v(3.0).equilibrium["forward_speed"]),
+                 marks=pytest.mark.slow),
 ])
 def test_controller_types_and_speed_blending_reach_the_command(ros, tmp_path, domain, params, speed_of):
     """controller_type / speed_mode across processes: the walker settles where the law says."""
@@ -526,6 +528,7 @@ def test_blend_needs_the_dp_tables(tmp_path):
     assert "only available with controller_type 'dp'" in p.stdout + p.stderr
 
 
+@pytest.mark.slow
 def test_walk_stop_stand_walk_across_processes(ros, tmp_path):
     """cmd_vel 0 stops the walker (one stopping step, then the 1 ms standing law that the
     controller hands over on stand_law), it stands 60 s of sim time, and walks again."""
@@ -562,6 +565,7 @@ def test_walk_stop_stand_walk_across_processes(ros, tmp_path):
             assert sim.stop() == 0 and ctl.stop() == 0
 
 
+@pytest.mark.slow
 def test_stops_from_every_library_speed_across_processes(ros, tmp_path):
     """For each of the 15 policies in turn: walk from standing, cmd_vel 0, at rest within 5 s."""
     env, probe = ros(77)

@@ -109,6 +109,7 @@ def perturbed_run(ros, tmp_path, domain: int, n_tops: int = 40) -> tuple:
     return w, events(pert)
 
 
+@pytest.mark.slow
 def test_terrain_noise_and_mismatch_are_seeded_and_reproducible(ros, tmp_path):
     """Seeded perturbations: the walker keeps walking, the configuration is announced (and so
     recorded), the top the controller sees is the true TOP rate plus the seeded noise, and a second
@@ -130,6 +131,7 @@ def test_terrain_noise_and_mismatch_are_seeded_and_reproducible(ros, tmp_path):
     assert all(math.isfinite(r) for r in rates1)
 
 
+@pytest.mark.slow
 def test_torso_walker_push_noise_and_mismatch(ros, tmp_path):
     """model:=torso, 15 % heavier, TOP noise, pushes at mid-stance: a forward push speeds the walker
     up by the mass matrix's share, the torso policy brings it back, and nothing falls."""
@@ -177,6 +179,7 @@ def test_torso_walker_push_noise_and_mismatch(ros, tmp_path):
         assert sim.stop() == 0 and ctl.stop() == 0
 
 
+@pytest.mark.slow
 def test_roll_walker_recovers_from_a_lateral_push(ros, tmp_path):
     """model:=roll walking at v = 2.5: a 0.1 N s push to the right at the TOP instant changes the
     roll rate by J / (m l), announced on perturbations; the policy places the feet to bring the

@@ -24,7 +24,7 @@ from walker_sim.ros_common import qos_profile
 from walker_sim.simulator import simulator_for
 
 # starts ROS processes: one test at a time, on one pytest-xdist worker (see the Makefile's test target)
-pytestmark = pytest.mark.xdist_group("ros")
+pytestmark = [pytest.mark.xdist_group("ros"), pytest.mark.slow]
 
 AMPLITUDE, SEED, SPEED, TOPS = 0.03, 7, 5.0, 20
 

@@ -18,7 +18,7 @@ from walker_dp_controller.paths import default_policy_dir
 from walker_dp_controller.policy import PolicyLibrary
 
 # starts ROS processes: one test at a time, on one pytest-xdist worker (see the Makefile's test target)
-pytestmark = pytest.mark.xdist_group("ros")
+pytestmark = [pytest.mark.xdist_group("ros"), pytest.mark.slow]
 
 DOMAIN = 96
 AMPLITUDE, SEEDS, STEPS = 0.028, (0, 1), 100

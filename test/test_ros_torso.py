@@ -23,7 +23,7 @@ from walker_sim import walkers
 from walker_sim.ros_common import qos_profile
 
 # starts ROS processes: one test at a time, on one pytest-xdist worker (see the Makefile's test target)
-pytestmark = pytest.mark.xdist_group("ros")
+pytestmark = [pytest.mark.xdist_group("ros"), pytest.mark.slow]
 
 TORSO = PolicyLibrary.load(default_policy_dir("torso"))
 VERTICAL = PolicyLibrary.load(default_policy_dir("torso-vertical"))

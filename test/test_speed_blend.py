@@ -27,6 +27,7 @@ def test_blend_clamps_outside_the_range(lib):
         lib.blend(float("nan"))
 
 
+@pytest.mark.slow
 def test_twenty_intermediate_speeds_are_reached_within_3_percent(lib):
     lo, hi = lib.speed_range
     speeds = np.linspace(lo, hi, 22)[1:-1]  # 20 speeds, none a library speed
@@ -49,6 +50,7 @@ def _all_ordered_pairs(n):
     return circuit[::-1]
 
 
+@pytest.mark.slow
 def test_transitions_between_any_two_speeds_never_fall(lib):
     from walker_dp_controller.analysis.compare import speed_transitions
     lo, hi = lib.speed_range
@@ -60,6 +62,7 @@ def test_transitions_between_any_two_speeds_never_fall(lib):
     assert all(r["steps_to_settle"] is not None for r in rows[1:])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["torso", "torso-vertical", "roll", "leg_mass"])
 def test_blend_tracks_speeds_between_the_policies_of_every_walker(model):
     """speed_mode blend on the walker's own equilibrium: within 3 % of the command on the step map

@@ -21,6 +21,7 @@ def law():
     return load_standing_law()
 
 
+@pytest.mark.slow
 def test_solve_stand_writes_the_shipped_standing_law_and_stopping_table(tmp_path, capsys):
     from walker_dp_controller.cli import main
     assert main(["solve-stand", "--out", str(tmp_path)]) == 0

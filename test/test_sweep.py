@@ -142,6 +142,7 @@ def test_spec_defaults_and_cells(spec):
         (t, s) for t in (5.0, 10.0, 20.0) for s in (0.5, 1.0, 2.0))
 
 
+@pytest.mark.slow
 def test_cli_sweep_and_report(tmp_path):
     """`walker_dp sweep` then `walker_dp sweep-report`, as a user runs them."""
     spec_path = tmp_path / "two.yaml"
@@ -173,6 +174,7 @@ def test_cli_bad_spec_exits_nonzero(tmp_path):
 
 # --- metrics --------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_results_are_real_metrics(baseline, spec):
     rows = sweep.read_results(baseline / sweep.RESULTS_NAME)
     assert len(rows) == N_CELLS * N_VEL
@@ -217,6 +219,7 @@ def cluster(tmp_path_factory):
         yield got
 
 
+@pytest.mark.slow
 def test_external_cluster_gives_identical_results(baseline, spec, cluster, tmp_path):
     client, procs = cluster
     out = tmp_path / "external"
@@ -228,6 +231,7 @@ def test_external_cluster_gives_identical_results(baseline, spec, cluster, tmp_p
     assert (out / sweep.RESULTS_NAME).read_bytes() == (baseline / sweep.RESULTS_NAME).read_bytes()
 
 
+@pytest.mark.slow
 def test_worker_killed_mid_sweep_still_completes_identically(baseline, spec, cluster, tmp_path):
     client, procs = cluster
     worker_pids = client.run(os.getpid)           # address -> pid
@@ -257,6 +261,7 @@ class Interrupt(Exception):
     pass
 
 
+@pytest.mark.slow
 def test_interrupted_sweep_resumes_without_redoing_cells(baseline, spec, tmp_path):
     out = tmp_path / "resumed"
 
@@ -291,6 +296,7 @@ def test_interrupted_sweep_resumes_without_redoing_cells(baseline, spec, tmp_pat
 
 # --- report -------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_sweep_report_figures_and_summary(baseline, tmp_path):
     from walker_dp_controller import sweep_report
     res = sweep_report.write_report(baseline, tmp_path)

@@ -21,6 +21,8 @@ pytest.importorskip("distributed")
 from walker_dp_controller import sweep  # noqa: E402
 from walker_dp_controller.sweep import SweepError  # noqa: E402
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 WALKER_DP = Path(sys.executable).with_name("walker_dp")
 SPECS = {"torso": ROOT / "sweeps" / "torso_tiny.yaml", "roll": ROOT / "sweeps" / "roll_tiny.yaml",

@@ -222,6 +222,7 @@ def test_cli_terrain_design_refuses_a_flat_second_set():
     assert r.returncode != 0 and "--speed" in r.stderr
 
 
+@pytest.mark.slow
 def test_robustness_reports_two_sets_side_by_side(tmp_path):
     flat_dir, terrain_dir = tmp_path / "flat", tmp_path / "rough"
     design_library(PlanarProblem(grid=SMALL), [3.0], flat_dir)

@@ -12,6 +12,8 @@ from walker_dp_controller.design import design_libraries, design_library
 from walker_dp_controller.problems.torso import (TorsoGridSpec, TorsoProblem, build_torso_table, equilibria,
                                                  refine_policies, restrict_table, servo_tracking)
 
+pytestmark = pytest.mark.slow
+
 P = TorsoParams()
 TINY = TorsoGridSpec(n_pitch_rates=7, torso_lo=-0.2, torso_hi=0.4, torso_state_step=0.2,
                      torso_target_step=0.2, step_angle_min=0.3, step_angle_max=0.9,

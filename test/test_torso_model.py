@@ -208,6 +208,7 @@ def test_an_unservoed_torso_falls_over():
     assert ev.kind == "fall" and ev.reason == "torso_fell"
 
 
+@pytest.mark.slow
 def test_shared_phase_one_equals_separate_steps_and_float32_is_close():
     w, psi, phi, tau, psid = _random_inputs(40, 6)
     phis = np.array([0.3, 0.45, 0.6, 0.75, 0.9])
