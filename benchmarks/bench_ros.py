@@ -14,6 +14,15 @@ compact table:
   stands in for it and losses are counted from its sequence numbers;
 * TOP-to-step_command latency as the sim measures it (wall time from
   publishing a TOP to the command arriving in the sim's callback), p50/p99;
+* the same round seen from outside, hop by hop: raw subscriptions here to
+  ``top`` and ``step_command`` take the RMW's source (publish) and receive
+  timestamps of both, matched by the header stamp the command copies from
+  its TOP: TOP publish -> received here, TOP publish -> command published
+  (transport plus the controller), command publish -> received here, and TOP
+  publish -> command received here; the sim's total minus the controller's
+  part is the command's way back into the sim (medians, not paired);
+* beside them, the bare two-process rclpy ping-pong (``pingpong.py``,
+  EventsExecutor both ends): the floor under any round trip;
 * CPU of each process over each window, in % of one core.
 
 Usage: ``python benchmarks/bench_ros.py [--seconds 60] [--lockstep-seconds 20]``.
@@ -41,6 +50,9 @@ from sensor_msgs.msg import JointState
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "test"))
 from ros_procs import Proc, exe, ros_env  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import pingpong  # noqa: E402
 
 from walker_sim.ros_msgs import parse_counts  # noqa: E402
 from walker_sim.ros_common import qos_profile  # noqa: E402
@@ -70,6 +82,37 @@ def pct(values, q):
     if not s:
         return float("nan")
     return s[min(len(s) - 1, int(round(q / 100.0 * (len(s) - 1))))]
+
+
+class HopProbe:
+    """Outside timestamps of each TOP -> step_command round (see the module docstring)."""
+
+    def __init__(self, node):
+        self.tops: dict = {}    # header stamp ns -> (source ns, received ns)
+        self.cmds: dict = {}
+        for topic, store in (("top", self.tops), ("step_command", self.cmds)):
+            node.create_subscription(JointState, topic, self._taker(store), qos_profile(topic),
+                                     raw=True)
+
+    @staticmethod
+    def _taker(store):
+        def on(data, info):
+            sec, nsec = struct.unpack_from("<iI", data, 4)     # header.stamp after the CDR header
+            store.setdefault(sec * 1_000_000_000 + nsec,
+                             (info["source_timestamp"], info["received_timestamp"]))
+        return on
+
+    def clear(self):
+        self.tops.clear()
+        self.cmds.clear()
+
+    def hops(self) -> dict:
+        """name -> ms per round, for the rounds whose TOP and command were both seen."""
+        pairs = [(self.tops[k], c) for k, c in self.cmds.items() if k in self.tops]
+        return {"TOP publish -> received outside": [(t[1] - t[0]) * 1e-6 for t, _c in pairs],
+                "TOP publish -> command published": [(c[0] - t[0]) * 1e-6 for t, c in pairs],
+                "command publish -> received outside": [(c[1] - c[0]) * 1e-6 for _t, c in pairs],
+                "TOP publish -> command received outside": [(c[1] - t[0]) * 1e-6 for t, c in pairs]}
 
 
 class Bench:
@@ -134,6 +177,7 @@ def paced(args, env, tmp: Path) -> dict:
         stamps.append(sec * 1_000_000_000 + nsec)
     bench.node.create_subscription(JointState, "hip_state", on_hip, qos_profile("hip_state"),
                                    raw=True)
+    probe = HopProbe(bench.node)
     sim = Proc([exe("walker_sim")], env, tmp / "paced_sim.log")
     ctl = Proc([exe("walker_dp_controller"), "--ros-args", "-p", "initial_speed:=1.137"],
                env, tmp / "paced_ctl.log")
@@ -142,6 +186,7 @@ def paced(args, env, tmp: Path) -> dict:
         recv.clear()
         src.clear()
         stamps.clear()
+        probe.clear()
         n0 = bench.applied()
         late0 = int(bench.status[-1][1]["commands_late"])
         cpu = CpuMeter({"walker_sim": sim, "walker_dp_controller": ctl})
@@ -160,7 +205,7 @@ def paced(args, env, tmp: Path) -> dict:
         rate = (len(ts) - 1) / ((ts[-1] - ts[0]) * 1e-9)
         return rate, pct(periods, 50), pct(periods, 99), max(periods)
     return {"source": stats(src), "received": stats(recv), "n": len(recv), "cpu": cpu_pct,
-            "latency": lat, "late": late, "rtf": rtf}
+            "latency": lat, "late": late, "rtf": rtf, "hops": probe.hops()}
 
 
 def lockstep(args, env, tmp: Path) -> dict:
@@ -186,9 +231,11 @@ def lockstep(args, env, tmp: Path) -> dict:
                                env, tmp / "lock_sim.log")
     procs["walker_dp_controller"] = Proc([exe("walker_dp_controller"), "--ros-args", "-p",
                                           "initial_speed:=1.137"], env, tmp / "lock_ctl.log")
+    probe = HopProbe(bench.node)
     result = {"recorder": have_recorder}
     try:
         bench.spin_until(bench.walking, 60, list(procs.values()))
+        probe.clear()
         cpu = CpuMeter(procs)
         t0, s0 = bench.status[-1][0], float(bench.status[-1][1]["sim_time"])
         n0 = bench.applied()
@@ -197,6 +244,7 @@ def lockstep(args, env, tmp: Path) -> dict:
         result["rtf"] = (s1 - s0) / (t1 - t0)
         result["cpu"] = cpu.percent()
         result["latency"] = bench.latencies(n0)
+        result["hops"] = probe.hops()
         procs["walker_sim"].stop()
         procs["walker_dp_controller"].stop()
         bench.spin_until(lambda: bench.status[-1][1].get("state") == "stopped", 10)
@@ -227,6 +275,16 @@ def count_bag(bag: Path) -> dict:
     return counts
 
 
+def hop_rows(mode: str, hops: dict, sim_total: list, rows: list) -> None:
+    """The outside hops of ``mode``'s rounds, then the sim's total minus the controller's part."""
+    for name, ms in hops.items():
+        rows.append((f"{mode} {name}", f"p50 {pct(ms, 50):.2f} ms", f"p99 {pct(ms, 99):.2f} ms  (n={len(ms)})"))
+    ctl = hops["TOP publish -> command published"]
+    if ctl and sim_total:
+        rows.append((f"{mode} command publish -> in sim (sim total - above)",
+                     f"p50 {pct(sim_total, 50) - pct(ctl, 50):.2f} ms", "difference of medians"))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0,
@@ -236,6 +294,8 @@ def main(argv=None) -> int:
     ap.add_argument("--domain-id", type=int, default=90, help="ROS_DOMAIN_ID to use (default 90)")
     ap.add_argument("--max-factor", type=float, default=0.0,
                     help="lockstep_max_factor of the sim in the lockstep run (default 0: no cap)")
+    ap.add_argument("--pingpong", type=int, default=2000, metavar="N",
+                    help="round trips of the bare rclpy ping-pong baseline (default 2000; 0: skip)")
     ap.add_argument("--no-record", action="store_true",
                     help="lockstep without walker_record even if it is installed")
     args = ap.parse_args(argv)
@@ -244,6 +304,7 @@ def main(argv=None) -> int:
         env = ros_env(args.domain_id, tmp)
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         os.environ.setdefault("ROS_LOG_DIR", str(tmp))
+        rtt = pingpong.round_trips(args.pingpong, domain_id=args.domain_id) if args.pingpong else []
         p = paced(args, env, tmp)
         lk = lockstep(args, env, tmp)
     print(f"\nbench_ros  {datetime.date.today()}  {platform.node()}  "
@@ -259,6 +320,7 @@ def main(argv=None) -> int:
     lat = p["latency"]
     rows.append(("paced TOP -> command in sim", f"p50 {pct(lat, 50):.2f} ms",
                  f"p99 {pct(lat, 99):.2f} ms  (n={len(lat)}, {p['late']} applied after the TOP's tick)"))
+    hop_rows("paced", p["hops"], lat, rows)
     rows.append(("paced CPU", ", ".join(f"{k} {v:.0f}%" for k, v in p["cpu"].items()), ""))
     who = "with walker_record" if lk["recorder"] else "raw subscriber stands in for the recorder"
     if args.max_factor:
@@ -273,7 +335,11 @@ def main(argv=None) -> int:
     lat = lk["latency"]
     rows.append(("lockstep TOP -> command in sim", f"p50 {pct(lat, 50):.2f} ms",
                  f"p99 {pct(lat, 99):.2f} ms  (n={len(lat)})"))
+    hop_rows("lockstep", lk["hops"], lat, rows)
     rows.append(("lockstep CPU", ", ".join(f"{k} {v:.0f}%" for k, v in lk["cpu"].items()), ""))
+    if rtt:
+        rows.append(("bare rclpy ping-pong round trip", f"p50 {pct(rtt, 50):.2f} ms",
+                     f"p99 {pct(rtt, 99):.2f} ms  (n={len(rtt)}, EventsExecutor both ends, same run)"))
     w = max(len(r[0]) for r in rows)
     w2 = max(len(r[1]) for r in rows)
     for a, b, c in rows:
