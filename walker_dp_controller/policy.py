@@ -66,6 +66,8 @@ class PolicyTable:
         self.actions = {k: np.asarray(v, dtype=float).reshape(self.grid.shape)
                         for k, v in self.actions.items()}
         self.value = np.asarray(self.value, dtype=float).reshape(self.grid.shape)
+        # lookup()'s constants: each action table flat, with its range
+        self._flat = {k: (a.reshape(-1), a.min(), a.max()) for k, a in self.actions.items()}
 
     @property
     def equilibrium(self) -> dict:
@@ -82,8 +84,8 @@ class PolicyTable:
         index, weight = self.grid.weights(pts)
         # a convex combination stays inside the table's range; clipping removes the
         # last-bit overshoot (1 + 2e-16 N m) that an actuator-limit check would refuse
-        return {k: np.clip(np.sum(a.reshape(-1)[index] * weight, axis=-1), a.min(), a.max())
-                for k, a in self.actions.items()}
+        return {k: np.minimum(np.maximum(np.sum(a[index] * weight, axis=-1), lo), hi)
+                for k, (a, lo, hi) in self._flat.items()}
 
     def action(self, *state) -> tuple:
         """Scalar convenience: actions (in ``action_names`` order) at one state."""

@@ -30,6 +30,15 @@ class Grid:
             if a.ndim != 1 or a.size < 2 or not np.all(np.diff(a) > 0):
                 raise ValueError(f"grid axis {i} must be 1-D, strictly increasing, with >= 2 points")
         object.__setattr__(self, "axes", axes)
+        # per-call constants of weights(): the flat strides and each corner's offset, low-corner
+        # first, last axis fastest
+        shape = tuple(a.size for a in axes)
+        strides = [int(np.prod(shape[d + 1:])) for d in range(len(axes))]
+        corners = tuple(itertools.product((0, 1), repeat=len(axes)))
+        object.__setattr__(self, "_strides", strides)
+        object.__setattr__(self, "_corners", corners)
+        object.__setattr__(self, "_offsets", np.array([sum(b * st for b, st in zip(c, strides))
+                                                       for c in corners], dtype=np.int64))
 
     @classmethod
     def uniform(cls, bounds, counts):
@@ -62,25 +71,18 @@ class Grid:
         points = np.asarray(points, dtype=float)
         if points.shape[-1] != self.ndim:
             raise ValueError(f"points must have last dimension {self.ndim}, got {points.shape}")
-        lead = points.shape[:-1]
-        lows, fracs = [], []
+        base, fracs = 0, []
         for d, axis in enumerate(self.axes):
-            x = np.clip(points[..., d], axis[0], axis[-1])
-            i = np.clip(np.searchsorted(axis, x, side="right") - 1, 0, axis.size - 2)
-            f = (x - axis[i]) / (axis[i + 1] - axis[i])
-            lows.append(i)
-            fracs.append(f)
-        strides = np.array([int(np.prod(self.shape[d + 1:])) for d in range(self.ndim)])
-        corners = list(itertools.product((0, 1), repeat=self.ndim))
-        index = np.empty(lead + (len(corners),), dtype=np.int64)
-        weight = np.empty(lead + (len(corners),), dtype=float)
-        for k, corner in enumerate(corners):
-            idx = np.zeros(lead, dtype=np.int64)
-            w = np.ones(lead, dtype=float)
-            for d, bit in enumerate(corner):
-                idx = idx + (lows[d] + bit) * strides[d]
-                w = w * (fracs[d] if bit else 1.0 - fracs[d])
-            index[..., k] = idx
+            x = np.minimum(np.maximum(points[..., d], axis[0]), axis[-1])
+            i = np.minimum(np.maximum(np.searchsorted(axis, x, side="right") - 1, 0), axis.size - 2)
+            fracs.append((x - axis[i]) / (axis[i + 1] - axis[i]))
+            base = base + i * self._strides[d]
+        index = np.asarray(base)[..., None] + self._offsets
+        weight = np.empty(index.shape, dtype=float)
+        for k, corner in enumerate(self._corners):
+            w = fracs[0] if corner[0] else 1.0 - fracs[0]
+            for d in range(1, len(corner)):
+                w = w * (fracs[d] if corner[d] else 1.0 - fracs[d])
             weight[..., k] = w
         return index, weight
 
