@@ -97,6 +97,8 @@ class SimNode(Node):
         (self._pub_hip, self._pub_clock, self._pub_top, self._pub_status, self._pub_markers,
          self._pub_pert) = self._pubs
         self.counts = {pub.topic_name: 0 for pub in self._pubs}
+        # rclpy's topic_name takes the publisher's handle each time: 4 us a publish at 2 kHz
+        self._topic_of = {pub: pub.topic_name for pub in self._pubs}
         self.create_subscription(JointState, "step_command", self._on_step_command,
                                  qos_profile("step_command"))
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -365,7 +367,7 @@ class SimNode(Node):
 
     # -- publishing (lock held) -----------------------------------------------------
     def _count(self, pub) -> None:
-        self.counts[pub.topic_name] += 1
+        self.counts[self._topic_of[pub]] += 1
 
     def _publish_boundary(self) -> None:
         t = self.sim_time_ns
