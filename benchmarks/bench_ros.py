@@ -35,7 +35,6 @@ import datetime
 import importlib.util
 import os
 import platform
-import struct
 import sys
 import tempfile
 import time
@@ -49,7 +48,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "test"))
-from ros_procs import Proc, exe, ros_env  # noqa: E402
+from ros_procs import Proc, exe, raw_stamp_ns, ros_env  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import pingpong  # noqa: E402
@@ -97,9 +96,7 @@ class HopProbe:
     @staticmethod
     def _taker(store):
         def on(data, info):
-            sec, nsec = struct.unpack_from("<iI", data, 4)     # header.stamp after the CDR header
-            store.setdefault(sec * 1_000_000_000 + nsec,
-                             (info["source_timestamp"], info["received_timestamp"]))
+            store.setdefault(raw_stamp_ns(data), (info["source_timestamp"], info["received_timestamp"]))
         return on
 
     def clear(self):
@@ -173,8 +170,7 @@ def paced(args, env, tmp: Path) -> dict:
     def on_hip(data, info):
         recv.append(info["received_timestamp"])
         src.append(info["source_timestamp"])
-        sec, nsec = struct.unpack_from("<iI", data, 4)     # header.stamp after the CDR header
-        stamps.append(sec * 1_000_000_000 + nsec)
+        stamps.append(raw_stamp_ns(data))
     bench.node.create_subscription(JointState, "hip_state", on_hip, qos_profile("hip_state"),
                                    raw=True)
     probe = HopProbe(bench.node)

@@ -27,6 +27,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import UInt64
 
+WARM_UP = 50
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -69,13 +70,13 @@ def round_trips(count: int = 2000, period_ms: float = 5.0, domain_id: int = 97) 
         while (pub.get_subscription_count() == 0 or not node.count_publishers("pong")) \
                 and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.01)
-        for i in range(-50, count):          # the first 50 warm the path up and are not kept
+        for i in range(WARM_UP + count):     # the first WARM_UP warm the path up and are not kept
             t0 = time.monotonic_ns()
-            pub.publish(UInt64(data=i & 0xFFFFFFFFFFFFFFFF))
+            pub.publish(UInt64(data=i))
             deadline = time.monotonic() + 1.0
-            while (not got or got[-1] != i & 0xFFFFFFFFFFFFFFFF) and time.monotonic() < deadline:
+            while (not got or got[-1] != i) and time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.01)
-            if got and got[-1] == i & 0xFFFFFFFFFFFFFFFF and i >= 0:
+            if got and got[-1] == i and i >= WARM_UP:
                 out.append((time.monotonic_ns() - t0) * 1e-6)
             time.sleep(max(0.0, period_ms * 1e-3 - (time.monotonic_ns() - t0) * 1e-9))
     finally:
@@ -98,12 +99,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.echo:
         return echo(args.domain_id)
-    rtt = sorted(round_trips(args.count, args.period_ms, args.domain_id))
+    from bench_ros import pct       # the benchmarks' one percentile (bench_ros imports this module)
+    rtt = round_trips(args.count, args.period_ms, args.domain_id)
     if not rtt:
         print("pingpong: no round trip completed", file=sys.stderr)
         return 1
-    q = lambda p: rtt[min(len(rtt) - 1, int(round(p / 100 * (len(rtt) - 1))))]  # noqa: E731
-    print(f"bare rclpy ping-pong round trip  p50 {q(50):.2f} ms  p99 {q(99):.2f} ms  "
+    print(f"bare rclpy ping-pong round trip  p50 {pct(rtt, 50):.2f} ms  p99 {pct(rtt, 99):.2f} ms  "
           f"(n={len(rtt)} of {args.count}, EventsExecutor both ends)")
     return 0
 
