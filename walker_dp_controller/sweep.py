@@ -325,6 +325,18 @@ def step_angle_settings(lo: float, hi: float, step: float) -> tuple:
                     description=f"step-angle resolution (shipped {step:g} rad)"))
 
 
+def torque_step_setting(shipped: float) -> Setting:
+    """``torque_step``: the ankle-torque resolution of an action grid (the shipped value)."""
+    return Setting("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
+                   description=f"ankle-torque resolution (shipped {shipped:g} N m)")
+
+
+def leg_length_setting() -> Setting:
+    """``leg_length`` of the walkers whose params name it so (the paper's 1 m legs)."""
+    return Setting("leg_length", "params", "leg_length", "m", 0.0, 10.0, lo_open=True,
+                   description="leg length (paper 1 m)")
+
+
 def settings_table(*settings) -> dict:
     """{name: Setting} in the given order (a SweepModel's ``settings``)."""
     return {s.name: s for s in settings}

@@ -350,8 +350,7 @@ def sweep_model(walker):
         S("swing_rate_step", "grid", "swing_rate_step", "rad/s", 0.0, 3.0, lo_open=True,
           description=f"swing-rate resolution of the TOP state over [0, 3] rad/s (shipped {g.swing_rate_step:g})"),
         *sw.step_angle_settings(g.step_angle_min, g.step_angle_max, g.step_angle_step),
-        S("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
-          description=f"ankle-torque resolution (shipped {g.torque_step:g} N m)"))
+        sw.torque_step_setting(g.torque_step))
     unused = {"torso": "the torso weight (eq. 5) does not enter this walker's cost (eq. 3); sweep it with a torso "
                        "model",
               "leg_length": "this walker's legs are 1 m (the leg-mass distance b is swept against them)"}

@@ -207,14 +207,13 @@ def sweep_model(walker):
     settings = sw.settings_table(
         *sw.weight_settings("eq. (3)"),
         S("mass", "params", "mass", "kg", 0.0, 1e3, lo_open=True, description="hip point mass (paper 1 kg)"),
-        S("leg_length", "params", "leg_length", "m", 0.0, 10.0, lo_open=True, description="leg length (paper 1 m)"),
+        sw.leg_length_setting(),
         sw.limit_setting("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
         S("n_states", "grid", "n_states", "", 5, 2001, integer=True,
           description="pitch-rate grid points over [0, 3] rad/s (shipped 301)"),
         S("step_angle_step", "grid", "step_angle_step", "rad", 0.0, 0.25, lo_open=True,
           description="step-angle resolution (shipped 0.01 rad)"),
-        S("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
-          description="ankle-torque resolution (shipped 0.05 N m)"))
+        sw.torque_step_setting(0.05))
     push = sw.Metric("push", ("push_forward", "push_backward"), ("push_forward_min", "push_backward_min"),
                      _sweep_push)
     # settings the planar cost does not use (named so the error can say why)

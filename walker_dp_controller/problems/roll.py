@@ -451,7 +451,7 @@ def sweep_model(walker):
     settings = sw.settings_table(
         *sw.weight_settings("eq. (4)"),
         S("mass", "params", "mass", "kg", 0.0, 1e3, lo_open=True, description="hip point mass (paper 1 kg)"),
-        S("leg_length", "params", "leg_length", "m", 0.0, 10.0, lo_open=True, description="leg length (paper 1 m)"),
+        sw.leg_length_setting(),
         sw.limit_setting("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
         sw.limit_setting("step_roll_limit", "max_step_roll", 1.0, "lateral foot placement bound |step roll| (0.5 rad)"),
         sw.pitch_rates_setting(31),
@@ -462,8 +462,7 @@ def sweep_model(walker):
         *sw.step_angle_settings(0.2, 0.9, 0.05),
         S("step_roll_step", "grid", "step_roll_step", "rad", 0.0, 1.0, lo_open=True,
           description="step-roll resolution over [-limit, limit] (shipped 0.05 rad)"),
-        S("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
-          description="ankle-torque resolution (shipped 0.25 N m)"))
+        sw.torque_step_setting(0.25))
     unused = {"torso": "the torso weight (eq. 5) does not enter the roll cost (eq. 4); sweep it with a torso model"}
     return sw.SweepModel(walker, settings=settings, check=_sweep_check, unused=unused,
                          metrics=sw.common_metrics(walker, extras=("spectral_radius", "roll_spectral_radius"),

@@ -769,7 +769,7 @@ def sweep_model(walker):
           description="torso point mass (paper 0.5 kg)"),
         S("torso_length", "params", "torso_length", "m", 0.0, 5.0, lo_open=True,
           description="hip to torso mass (paper 0.5 m)"),
-        S("leg_length", "params", "leg_length", "m", 0.0, 10.0, lo_open=True, description="leg length (paper 1 m)"),
+        sw.leg_length_setting(),
         sw.limit_setting("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
         S("torso_kp", "params", "torso_kp", "N m/rad", 0.0, 1e4, lo_open=True,
           description="P gain of the torso servo (190 N m/rad)"),
@@ -781,8 +781,7 @@ def sweep_model(walker):
         S("torso_target_step", "grid", "torso_target_step", "rad", 0.0, 0.7, lo_open=True,
           description="torso-target resolution over [-0.2, 0.5] rad (shipped 0.1)"),
         *sw.step_angle_settings(0.2, 0.98, 0.04),
-        S("torque_step", "grid", "torque_step", "N m", 0.0, 1.0, lo_open=True,
-          description="ankle-torque resolution (shipped 0.2 N m)"),
+        sw.torque_step_setting(0.2),
         S("refine_levels", "grid", "refine_levels", "", 0, 6, integer=True,
           description="rounds of the local action search after the grid solve (shipped 3; 0: none)"))
     vertical = walker.name != "torso"
