@@ -9,8 +9,9 @@ from walker_sim.models.torso import TorsoParams
 from walker_dp_controller.dp.solver import SolverOptions, build_table, solve
 from walker_dp_controller.policy import PolicyLibrary, load_policy
 from walker_dp_controller.design import design_libraries, design_library
+from walker_dp_controller.dp.refine import refine_policies
 from walker_dp_controller.problems.torso import (TorsoGridSpec, TorsoProblem, build_torso_table, equilibria,
-                                                 refine_policies, restrict_table, servo_tracking)
+                                                 restrict_table, servo_tracking)
 
 pytestmark = pytest.mark.slow
 

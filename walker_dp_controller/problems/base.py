@@ -67,6 +67,8 @@ import numpy as np
 
 from walker_sim import walkers
 from ..dp import costs
+from ..dp.parallel import default_workers, fork_map
+from ..dp.refine import refine_policies
 
 # The paper's design velocities (m/s), Section III.
 PAPER_VELOCITIES = (0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
@@ -307,9 +309,46 @@ class Problem:
         """Processes for the per-velocity solves (forked, sharing the table)."""
         return 1
 
-    def refine(self, table, velocities, solved, options) -> list:
-        """(values, actions (S, n_actions), extra solver info) per velocity; default: the table's."""
-        return [(V, table.actions[pi], {}) for V, pi in solved]
+    def refine(self, table, velocities, solved, options, workers: int | None = None) -> list:
+        """(values, actions (S, n_actions), extra solver info) per velocity.
+
+        With ``grid.refine_levels`` > 0 the coarse-to-fine search of
+        :mod:`walker_dp_controller.dp.refine`, the velocities split over
+        ``workers`` forked processes (default: the machine's, at most 2);
+        otherwise the table's actions.
+        """
+        if getattr(self.grid, "refine_levels", 0) <= 0:
+            return [(V, table.actions[pi], {}) for V, pi in solved]
+        n = max(1, min(len(velocities), default_workers() if workers is None else workers))
+        parts = [p for p in np.array_split(np.arange(len(velocities)), n) if p.size]
+        done = fork_map(_refine_job, parts, (self, table, list(velocities), list(solved), options), n)
+        return [r for part in done for r in part]
+
+    def local_search(self) -> tuple:
+        """(step, lo, hi) per action of the local search's rounds (step 0: an action held fixed).
+
+        Default: the action grid's spacing and range.
+        """
+        axes = self.grid.action_axes(self.params)
+        step = [float(a[1] - a[0]) if a.size > 1 else 0.0 for a in axes]
+        return step, [float(a.min()) for a in axes], [float(a.max()) for a in axes]
+
+    def candidate_steps(self, states, actions, dtype=np.float32):
+        """The DP's transitions for per-state candidate actions (the local search's rounds).
+
+        ``states`` (..., n) and ``actions`` (..., m) in table order; returns
+        (next states (..., n), step time, failed), failed as the table marks
+        it (:meth:`dp_failed`).
+        """
+        model = walkers.get(self.model).model_module()
+        r = model.step_map(*np.moveaxis(np.asarray(states, dtype=float), -1, 0),
+                           *np.moveaxis(np.asarray(actions, dtype=float), -1, 0), self.params, dtype=dtype)
+        nxt = np.stack([getattr(r, "next_" + n) for n in self.state_names], axis=-1)
+        return nxt, r.step_time, self.dp_failed(nxt, r.reason)
+
+    def dp_failed(self, next_state, reason):
+        """Where the DP treats a step as a failure (terminal): default, where the model reports one."""
+        return reason != 0
 
     def policy_metadata(self, table, policy_index) -> dict:
         """Extra metadata of one solved policy."""
@@ -358,3 +397,8 @@ class Problem:
     def equilibrium_near(self, policy, guess: dict) -> dict:
         """:meth:`equilibrium` of ``policy`` started from ``guess``, a nearby policy's (default: ignored)."""
         return self.equilibrium(policy)
+
+
+def _refine_job(ctx, which):
+    problem, table, velocities, solved, options = ctx
+    return refine_policies(problem, table, [velocities[i] for i in which], [solved[i] for i in which], options)

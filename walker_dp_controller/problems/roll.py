@@ -35,7 +35,6 @@ mask is ``table.left_box``.
 from __future__ import annotations
 
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,7 +45,7 @@ from walker_sim.models.roll import RollParams
 from ..closed_loop import ClosedLoopRun, Loop, run_tops
 from ..dp import costs
 from ..dp.grid import Grid, tensor_product
-from ..dp.parallel import default_workers
+from ..dp.parallel import default_workers, fork_map
 from ..dp.solver import TransitionTable
 from .base import (PAPER_VELOCITIES, STEP_COLUMN, TIME_SPEED_COLUMNS, TORQUE_COLUMN, V_COLUMNS, Problem,
                    check_limits, clip_actions, format_rows, planar_row, step_json)
@@ -68,16 +67,22 @@ class RollGridSpec:
     ``roll_step`` x roll rate -0.5..0.5 rad/s in ``roll_rate_step``.  Actions:
     step angles ``step_angle_min..step_angle_max`` (``step_angle_step``), step
     rolls -0.5..0.5 rad (``step_roll_step``), torques -1..1 N m (``torque_step``).
+    Then the coarse-to-fine action search (:mod:`walker_dp_controller.dp.refine`):
+    ``refine_levels`` step halvings of up to ``refine_rounds`` rounds each,
+    from ``refine_starts`` starts per state.
     """
 
-    n_pitch_rates: int = 31
+    n_pitch_rates: int = 61
     roll_step: float = 0.05
     roll_rate_step: float = 0.1
     step_angle_min: float = 0.2
     step_angle_max: float = 0.9
     step_angle_step: float = 0.05
-    step_roll_step: float = 0.05
+    step_roll_step: float = 0.1
     torque_step: float = 0.25
+    refine_levels: int = 2
+    refine_rounds: int = 4
+    refine_starts: int = 2
 
     #: state/action name -> the field setting its resolution (``walker_dp solve --refine``)
     axis_fields = {"pitch_rate": "n_pitch_rates", "roll": "roll_step", "roll_rate": "roll_rate_step",
@@ -96,10 +101,12 @@ class RollGridSpec:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
+# exhaustive search only (refine_levels=0): the grids of the first convergence study (docs/roll_model.md)
 COARSE_GRID = RollGridSpec(n_pitch_rates=16, roll_step=0.125, roll_rate_step=0.25, step_angle_min=0.2,
-                           step_angle_max=0.8, step_angle_step=0.1, step_roll_step=0.125, torque_step=0.5)
+                           step_angle_max=0.8, step_angle_step=0.1, step_roll_step=0.125, torque_step=0.5,
+                           refine_levels=0)
 MEDIUM_GRID = RollGridSpec(n_pitch_rates=21, roll_step=0.0625, roll_rate_step=0.125, step_angle_step=0.1,
-                           step_roll_step=0.1, torque_step=0.5)
+                           step_roll_step=0.1, torque_step=0.5, refine_levels=0)
 
 
 def left_box(next_state, p: RollParams = RollParams(), tol: float = 1e-9):
@@ -119,29 +126,24 @@ def _check_axes(p: RollParams, grid: RollGridSpec):
     return (s, r, t), tensor_product((s, r, t))
 
 
-def _groups_job(args):
-    """step_groups over one slice of the groups: (arrays, profile of this slice)."""
-    w, ph, rh, tq, s, r, p, dtype = args
+def _groups_job(ctx, bounds):
+    """step_groups over the groups ``bounds`` = (lo, hi): (arrays, profile of this slice)."""
+    w, ph, rh, tq, s, r, p, dtype = ctx
+    lo, hi = bounds
     roll.reset_profile()
-    res = roll.step_groups(w, ph, rh, tq, s, r, p, dtype=dtype)
+    res = roll.step_groups(w[lo:hi], ph[lo:hi], rh[lo:hi], tq[lo:hi], s, r, p, dtype=dtype)
     return tuple(res), dict(roll.PROFILE)
 
 
 def _run_groups(w, ph, rh, tq, s, r, p, dtype, workers):
-    """step_groups over (G,) groups, split into ``workers`` processes; returns (arrays, profile)."""
+    """step_groups over (G,) groups, split over ``workers`` forked processes; returns (arrays, profile)."""
     G = w.size
-    if workers <= 1 or G < 64:
-        return _groups_job((w, ph, rh, tq, s, r, p, dtype))
-    bounds = np.linspace(0, G, workers + 1).astype(int)
-    jobs = [(w[a:b], ph[a:b], rh[a:b], tq[a:b], s, r, p, dtype) for a, b in zip(bounds[:-1], bounds[1:])]
-    import multiprocessing as mp
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as ex:
-        parts = list(ex.map(_groups_job, jobs))
+    n = workers if G >= 64 else 1
+    bounds = np.linspace(0, G, n + 1).astype(int)
+    parts = fork_map(_groups_job, list(zip(bounds[:-1], bounds[1:])), (w, ph, rh, tq, s, r, p, dtype), n)
     arrays = tuple(np.concatenate([pt[0][k] for pt in parts]) for k in range(5))
     prof = {k: sum(pt[1][k] for pt in parts) for k in parts[0][1]}
     return arrays, prof
-
-
 
 
 def build_roll_table(params: RollParams = RollParams(), grid: RollGridSpec = RollGridSpec(),
@@ -244,6 +246,10 @@ class RollProblem(Problem):
 
     def solve_workers(self) -> int:
         return default_workers()
+
+    def dp_failed(self, next_state, reason):
+        """A fall, or a next TOP state outside the roll box (the table's rule, see the module doc)."""
+        return (reason != 0) | left_box(next_state, self.params)
 
     def policy_metadata(self, table, policy_index) -> dict:
         ok = ~table.failed[np.arange(table.n_states), policy_index]

@@ -19,7 +19,6 @@ with a 2-D state grid.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -31,7 +30,7 @@ from ..closed_loop import ClosedLoopRun, Loop
 from ..dp import costs
 from ..dp.grid import Grid, tensor_product
 from ..dp.parallel import default_workers, fork_map
-from ..dp.solver import SolverOptions, TransitionTable, improved, sparse_values
+from ..dp.solver import TransitionTable
 from .base import (PAPER_VELOCITIES, STEP_COLUMN, TIME_SPEED_COLUMNS, TORQUE_COLUMN, V_COLUMNS, Problem,
                    clip_actions, format_rows, planar_row, step_json)
 from .base import axis as _axis
@@ -55,7 +54,10 @@ class TorsoGridSpec:
     ``torso_lo..torso_hi`` in steps of ``torso_state_step``.  Actions: step
     angles ``step_angle_min..step_angle_max`` (step ``step_angle_step``),
     torques -1..1 N m (step ``torque_step``), torso targets
-    ``torso_lo..torso_hi`` (step ``torso_target_step``).
+    ``torso_lo..torso_hi`` (step ``torso_target_step``).  Then the
+    coarse-to-fine action search (:mod:`walker_dp_controller.dp.refine`):
+    ``refine_levels`` step halvings of up to ``refine_rounds`` rounds each,
+    from ``refine_starts`` starts per state.
     """
 
     n_pitch_rates: int = 121
@@ -68,6 +70,8 @@ class TorsoGridSpec:
     step_angle_step: float = 0.04
     torque_step: float = 0.2
     refine_levels: int = 3
+    refine_rounds: int = 4
+    refine_starts: int = 2
 
     #: state/action name -> the field setting its resolution (``walker_dp solve --refine``); the torso
     #: angle and target axes share the range torso_lo..torso_hi
@@ -194,17 +198,13 @@ class TorsoProblem(Problem):
     def solve_workers(self) -> int:
         return default_workers()
 
-    def refine(self, table, velocities, solved, options, workers: int | None = None) -> list:
-        """:func:`refine_policies`, the velocities split over ``workers`` forked processes."""
-        if self.grid.refine_levels > 0:
-            n = max(1, min(len(velocities), default_workers() if workers is None else workers))
-            parts = np.array_split(np.arange(len(velocities)), n)
-            done = fork_map(_refine_job, [p for p in parts if p.size], (self, table, list(velocities),
-                                                                       list(solved), options), n)
-            refined = [r for part in done for r in part]
-        else:
-            refined = [(V, table.actions[pi], 0) for V, pi in solved]
-        return [(V, acts, {"refine_iterations": int(it)}) for V, acts, it in refined]
+    def local_search(self) -> tuple:
+        """The rounds' steps from the grid spec; the bounds are the spec's (the step-angle axis may stop
+        short of ``step_angle_max``), the vertical set holds the torso target at 0."""
+        g, p, held = self.grid, self.params, self.vertical
+        return ((g.step_angle_step, g.torque_step, 0.0 if held else g.torso_target_step),
+                (g.step_angle_min, -p.max_ankle_torque, 0.0 if held else g.torso_lo),
+                (g.step_angle_max, p.max_ankle_torque, 0.0 if held else g.torso_hi))
 
     def equilibria(self, policies, table, solved) -> list:
         """All policies' fixed points at once, started from the table-interpolated closed loops."""
@@ -230,11 +230,6 @@ class TorsoProblem(Problem):
     def equilibrium_near(self, policy, guess: dict) -> dict:
         """The fixed point from ``guess``'s TOP state (two closed-loop steps, then Newton)."""
         return equilibria([policy], self.params, guesses=[self.fixed_point(guess)[0]], n_iterate=2)[0]
-
-
-def _refine_job(ctx, which):
-    problem, table, velocities, solved, options = ctx
-    return refine_policies(problem, table, [velocities[i] for i in which], [solved[i] for i in which], options)
 
 
 def problem(name: str = "torso", **kwargs) -> TorsoProblem:
@@ -345,156 +340,6 @@ def table_guesses(table, policy_indices, n_steps: int = 40):
             trail.append(x)
         guesses.append(np.mean(trail[-6:], axis=0))
     return np.array(guesses)
-
-
-# --- local refinement of the action search -------------------------------------
-
-@dataclass
-class _Block:
-    """Transitions of one set of columns of the action search (shared or per state)."""
-
-    index: np.ndarray     # (S, c, K) stencil into the value table
-    weight: np.ndarray    # (S, c, K), zero where failed
-    failed: np.ndarray    # (S, c)
-    cost: np.ndarray      # (S, c), finite where not failed
-    actions: np.ndarray   # (S, c, 3) or (c, 3) when shared by every state
-
-    def q(self, values, options: SolverOptions):
-        ev = np.einsum("sak,sak->sa", values[self.index], self.weight)
-        return np.where(self.failed, options.fail_cost, self.cost + options.discount * ev)
-
-
-def _table_block(table: TransitionTable, cost) -> _Block:
-    return _Block(table.index, table.weight, table.failed,
-                  np.where(table.failed, 0.0, np.nan_to_num(cost, nan=0.0, posinf=0.0)), table.actions)
-
-
-def _block_from_steps(grid: Grid, states, r, actions, cost) -> _Block:
-    nxt = np.stack([r.next_pitch_rate, r.next_torso_angle], axis=-1)
-    failed = r.reason != 0
-    safe = np.where(failed[..., None], states[:, None, :], nxt)
-    index, weight = grid.weights(safe)
-    return _Block(index.astype(np.int32), np.where(failed[..., None], 0.0, weight), failed,
-                  np.where(failed, 0.0, np.nan_to_num(cost, nan=0.0, posinf=0.0)), actions)
-
-
-def block_policy_iteration(blocks, options: SolverOptions = SolverOptions(), policy=None):
-    """Howard policy iteration over the union of the blocks' columns (state-dependent actions).
-
-    Same Bellman equation and tie rule as :func:`walker_dp_controller.dp.solver.policy_iteration`;
-    columns are numbered block after block.  Returns (V, policy, iterations).
-    """
-    S = blocks[0].failed.shape[0]
-    rows = np.arange(S)
-
-    def evaluate(policy):
-        K = blocks[0].index.shape[2]
-        idx = np.empty((S, K), dtype=np.int64)
-        w = np.empty((S, K))
-        c = np.empty(S)
-        for b, m, j in _columns(blocks, policy):
-            idx[m], w[m] = b.index[rows[m], j], b.weight[rows[m], j]
-            c[m] = np.where(b.failed[rows[m], j], options.fail_cost, b.cost[rows[m], j])
-        return sparse_values(idx, w, c, options.discount)
-
-    if policy is None:
-        q = np.concatenate([np.where(b.failed, options.fail_cost, b.cost) for b in blocks], axis=1)
-        policy = np.argmin(q, axis=1)
-    values = evaluate(policy)
-    for k in range(1, options.max_iter + 1):
-        new = improved(np.concatenate([b.q(values, options) for b in blocks], axis=1), policy)
-        if new is None:
-            break
-        policy = new
-        values = evaluate(policy)
-    return values, policy, k
-
-
-def _columns(blocks, policy):
-    """(block, mask of the states, column within the block) for each block's share of ``policy``."""
-    lo = 0
-    for b in blocks:
-        hi = lo + b.failed.shape[1]
-        m = (policy >= lo) & (policy < hi)
-        yield b, m, policy[m] - lo
-        lo = hi
-
-
-def _column_actions(blocks, policy):
-    out = np.empty((policy.size, 3))
-    for b, m, j in _columns(blocks, policy):
-        out[m] = b.actions[j] if b.actions.ndim == 2 else b.actions[np.nonzero(m)[0], j]
-    return out
-
-
-def refine_policies(problem: "TorsoProblem", table: TransitionTable, velocities, solved,
-                    options: SolverOptions = SolverOptions(), dtype=np.float32, keep: int = 64):
-    """Local search around each state's optimum, ``problem.grid.refine_levels`` rounds.
-
-    ``solved`` is one (values, policy index) per velocity from the exhaustive
-    search on ``table``.  Each round evaluates, at every state, the 26
-    actions (8 with the torso held vertical) offset by 0 or plus or minus
-    half the previous step in each action from the current optimum (the
-    optimum itself is already a column), for all velocities in one
-    vectorised step-map call, and re-solves the DP over the
-    table's actions plus every candidate so far (exact policy iteration on
-    the enlarged, state-dependent action set).  Returns one (values, actions
-    (S, 3), iterations) per velocity.
-    """
-    g, p = problem.grid, problem.params
-    sg = table.state_grid
-    states = sg.points()
-    S = states.shape[0]
-    step = np.array([g.step_angle_step, g.torque_step, 0.0 if problem.vertical else g.torso_target_step])
-    lo = np.array([g.step_angle_min, -p.max_ankle_torque, 0.0 if problem.vertical else g.torso_lo])
-    hi = np.array([g.step_angle_max, p.max_ankle_torque, 0.0 if problem.vertical else g.torso_hi])
-    grids = [np.array([-1.0, 0.0, 1.0]) if s > 0 else np.array([0.0]) for s in step]
-    offs = tensor_product(grids)
-    offs = offs[np.any(offs != 0, axis=1)]  # (c, 3): the centre is already a column
-    terms = problem.cost_terms(table)
-    base = [_table_block(table, problem.cost(terms, v)) for v in velocities]
-    values = [V for V, _ in solved]
-    # The rounds search over the table's best `keep` actions per state (by Q at
-    # the exhaustive solution) plus the candidates; a final check over every
-    # table action keeps the result exact (see below).
-    blocks, pols = [], []
-    for b, V, (_, pi) in zip(base, values, solved):
-        q = b.q(V, options)
-        k = min(keep, q.shape[1])
-        top = np.argpartition(q, k - 1, axis=1)[:, :k]
-        top[:, 0] = pi                       # the current optimum first
-        rows = np.arange(S)[:, None]
-        blocks.append([_Block(b.index[rows, top], b.weight[rows, top], b.failed[rows, top],
-                              b.cost[rows, top], table.actions[top])])
-        pols.append(np.zeros(S, dtype=np.int64))
-    current = [table.actions[pi] for _, pi in solved]
-    out_iters = [0] * len(velocities)
-    for level in range(1, g.refine_levels + 1):
-        delta = step / 2 ** level
-        cand = [np.clip(u[:, None, :] + offs[None] * delta, lo, hi) for u in current]  # (S, c, 3)
-        allc = np.stack(cand)                                              # (nv, S, c, 3)
-        w = np.broadcast_to(states[None, :, None, 0], allc.shape[:3])
-        ps = np.broadcast_to(states[None, :, None, 1], allc.shape[:3])
-        r = torso.step_map(w, ps, allc[..., 0], allc[..., 1], allc[..., 2], p, dtype=dtype)
-        for i, v in enumerate(velocities):
-            ri = type(r)(*(a[i] for a in r))
-            c = problem.cost_from_actions(dict(zip(ACTION_NAMES, np.moveaxis(cand[i], -1, 0))), ri.step_time, v)
-            blocks[i].append(_block_from_steps(sg, states, ri, cand[i], c))
-            values[i], pols[i], it = block_policy_iteration(blocks[i], options, pols[i])
-            out_iters[i] += it
-            current[i] = _column_actions(blocks[i], pols[i])
-    # exactness: if any table action outside the kept ones now improves on the
-    # solution, re-solve over every table action plus all the candidates
-    for i in range(len(velocities)):
-        q_full = base[i].q(values[i], options)
-        cur = np.concatenate([b.q(values[i], options) for b in blocks[i]], axis=1)[np.arange(S), pols[i]]
-        if np.any(q_full.min(axis=1) < cur - 1e-12 * np.maximum(1.0, np.abs(cur))):
-            full = [base[i]] + blocks[i][1:]
-            start = np.argmin(np.concatenate([b.q(values[i], options) for b in full], axis=1), axis=1)
-            values[i], pol, it = block_policy_iteration(full, options, start)
-            out_iters[i] += it
-            current[i] = _column_actions(full, pol)
-    return [(values[i], current[i], out_iters[i]) for i in range(len(velocities))]
 
 
 # --- servo tracking at TOP -----------------------------------------------------
@@ -783,7 +628,7 @@ def sweep_model(walker):
         *sw.step_angle_settings(0.2, 0.98, 0.04),
         sw.torque_step_setting(0.2),
         S("refine_levels", "grid", "refine_levels", "", 0, 6, integer=True,
-          description="rounds of the local action search after the grid solve (shipped 3; 0: none)"))
+          description="levels of the coarse-to-fine action search after the grid solve, the step halved at each (shipped 3; 0: none)"))
     vertical = walker.name != "torso"
     why = f"{walker.name} holds the torso target at 0"
     unused = ({"torso": f"{why}, so the torso term of eq. (5) is 0; sweep it with --model torso",

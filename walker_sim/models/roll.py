@@ -378,11 +378,21 @@ def _readoff(levels, rec, stop, tau, s_ax, r_ax, p: RollParams, budget: int = 12
     Returns per (G, F, R): reason (-1 where touchdown found), t, theta-, phi-, omega-, rho-.
     """
     G, J, _ = rec.shape
-    F, R = s_ax.size, r_ax.size
-    A, B, C = guard_coefficients(s_ax[:, None], r_ax[None, :])          # (F, R)
-    A, B, C = (np.broadcast_to(x, (F, R)).ravel() for x in (A, B, C))
+    per_group = np.ndim(s_ax) == 2
+    F, R = s_ax.shape[-1], r_ax.shape[-1]
+    if per_group:                                                       # (G, F, R): each group's own pairs
+        A, B, C = guard_coefficients(s_ax[:, :, None], r_ax[:, None, :])
+        shape = (G, F, R)
+    else:                                                               # (1, F, R): shared by every group
+        A, B, C = guard_coefficients(s_ax[None, :, None], r_ax[None, None, :])
+        shape = (1, F, R)
+    A, B, C = (np.broadcast_to(x, shape).reshape(shape[0], F * R) for x in (A, B, C))
     cl, sl = np.cos(levels), np.sin(levels)
-    lin = (A[:, None] * cl[None, :] - B[:, None] * sl[None, :]).astype(np.float32)   # (FR, J)
+
+    def lin_of(rows):   # (n, FR, J), float32
+        return (A[rows, :, None] * cl - B[rows, :, None] * sl).astype(np.float32)
+
+    lin = None if per_group else lin_of(slice(None))
     C32 = C.astype(np.float32)
     out_reason = np.empty((G, F * R), dtype=np.int8)
     out = [np.full((G, F * R), np.nan) for _ in range(5)]
@@ -395,8 +405,9 @@ def _readoff(levels, rec, stop, tau, s_ax, r_ax, p: RollParams, budget: int = 12
         # the sign of the guard on the levels in float32 (only brackets the crossing; the
         # crossing itself is solved in float64 below, and a sign flip within float32
         # rounding of zero moves the bracket by one level, where Newton still converges)
-        g = cph[:, None, :] * lin[None, :, :]
-        g -= C32[None, :, None] * sph[:, None, :]                       # (g, FR, J)
+        rows = slice(lo, hi) if per_group else slice(None)
+        g = cph[:, None, :] * (lin_of(rows) if per_group else lin)
+        g -= C32[rows, :, None] * sph[:, None, :]                       # (g, FR, J)
         below = g <= 0.0                                                # nan compares False
         first = np.argmax(below, axis=2)                                # (g, FR)
         found = np.take_along_axis(below, first[..., None], axis=2)[..., 0]
@@ -424,7 +435,8 @@ def _readoff(levels, rec, stop, tau, s_ax, r_ax, p: RollParams, budget: int = 12
         inv0 = np.where(r0[:, 1] > 0, 1.0 / np.where(r0[:, 1] > 0, r0[:, 1], 1.0), 0.0)
         inv1 = 1.0 / r1[:, 1]
         dph0, dph1 = r0[:, 3] * inv0, r1[:, 3] * inv1
-        Aa, Bb, Cc = A[ai], B[ai], C[ai]
+        arow = grow if per_group else 0
+        Aa, Bb, Cc = A[arow, ai], B[arow, ai], C[arow, ai]
         g0 = np.cos(r0[:, 2]) * (Aa * np.cos(th0) - Bb * np.sin(th0)) - Cc * np.sin(r0[:, 2])
         g1 = np.cos(r1[:, 2]) * (Aa * np.cos(th1) - Bb * np.sin(th1)) - Cc * np.sin(r1[:, 2])
         s = np.clip(g0 / np.where(g0 != g1, g0 - g1, 1.0), 0.0, 1.0)
@@ -510,15 +522,21 @@ def step_groups(w0, roll0, rate0, tau, step_angles, step_rolls, p: RollParams = 
     """Step map for groups (state, torque) sharing one phase 1, for every (step angle, step roll).
 
     ``w0, roll0, rate0, tau`` have shape (G,); ``step_angles`` (F,) and
-    ``step_rolls`` (R,) are the hip-angle axes.  Inputs must be valid (see
+    ``step_rolls`` (R,) are the hip-angle axes shared by every group, or
+    (G, F) and (G, R): each group's own.  Inputs must be valid (see
     :func:`step_map`).  Returns a RollStepResult of arrays shaped (G, F, R).
     """
     w0 = np.asarray(w0, dtype=float).ravel()
     G = w0.size
     roll0, rate0, tau = (np.broadcast_to(np.asarray(a, dtype=float), (G,)).copy() for a in (roll0, rate0, tau))
-    s_ax = np.asarray(step_angles, dtype=float).ravel()
-    r_ax = np.asarray(step_rolls, dtype=float).ravel()
-    F, R = s_ax.size, r_ax.size
+    s_ax = np.asarray(step_angles, dtype=float)
+    r_ax = np.asarray(step_rolls, dtype=float)
+    per_group = s_ax.ndim == 2
+    if not per_group:
+        s_ax, r_ax = s_ax.ravel(), r_ax.ravel()
+    elif s_ax.shape[0] != G or r_ax.ndim != 2 or r_ax.shape[0] != G:
+        raise ValueError(f"per-group axes must be (G, F) and (G, R) with G = {G}")
+    F, R = s_ax.shape[-1], r_ax.shape[-1]
     out = [np.full((G, F, R), np.nan) for _ in range(4)]
     reason = np.empty((G, F, R), dtype=np.int8)
     for lo in range(0, G, group_chunk):
@@ -527,14 +545,15 @@ def step_groups(w0, roll0, rate0, tau, step_angles, step_rolls, p: RollParams = 
         levels, rec, stop = _phase1_levels(w0[lo:hi], roll0[lo:hi], rate0[lo:hi], tau[lo:hi], p, dtype,
                                            p.max_touchdown_pitch)
         t1 = time.perf_counter()
-        rr, tc, thm, phm, omm, rhm = _readoff(levels, rec, stop, tau[lo:hi], s_ax, r_ax, p)
+        sa, ra = (s_ax[lo:hi], r_ax[lo:hi]) if per_group else (s_ax, r_ax)
+        rr, tc, thm, phm, omm, rhm = _readoff(levels, rec, stop, tau[lo:hi], sa, ra, p)
         t2 = time.perf_counter()
         ok = np.nonzero(rr.ravel() == -1)[0]
         gi = ok // (F * R)
         fi = (ok // R) % F
         ri = ok % R
         th_p, ph_p, om_p, rh_p = impact(thm.ravel()[ok], phm.ravel()[ok], omm.ravel()[ok], rhm.ravel()[ok],
-                                        s_ax[fi], r_ax[ri], p)
+                                        sa[gi, fi] if per_group else sa[fi], ra[gi, ri] if per_group else ra[ri], p)
         r2, t2b, w1, ph1, rh1 = _phase2(th_p, ph_p, om_p, rh_p, tau[lo:hi][gi],
                                         p.max_step_time - tc.ravel()[ok], p, dtype, pool=chunk)
         reason[lo:hi] = rr
@@ -583,9 +602,15 @@ def step_map(pitch_rate, roll, roll_rate, step_angle, step_roll, ankle_torque,
         keys = np.stack([w0[iv], ph0[iv], rh0[iv], tau[iv]], axis=1)
         uniq, gidx = np.unique(keys, axis=0, return_inverse=True)
         gidx = gidx.ravel()
+        G = uniq.shape[0]
         s_ax, si = np.unique(s[iv], return_inverse=True)
         r_ax, ri = np.unique(r[iv], return_inverse=True)
-        if uniq.shape[0] * s_ax.size * r_ax.size > 4 * iv.size + 10_000:
+        budget = 4 * iv.size + 10_000
+        if G * s_ax.size * r_ax.size > budget:
+            # each group's own hip angles (a local search's candidates: a few around each optimum)
+            s_ax, si = _group_axis(gidx, s[iv], G)
+            r_ax, ri = _group_axis(gidx, r[iv], G)
+        if G * s_ax.shape[-1] * r_ax.shape[-1] > budget:
             # scattered hip angles: each input is its own group (nothing to share)
             res = _diag_groups(keys, s[iv], r[iv], p, dtype, chunk)
             for o, v in zip(out, res[:4]):
@@ -597,6 +622,27 @@ def step_map(pitch_rate, roll, roll_rate, step_angle, step_roll, ankle_torque,
                 o[iv] = v[gidx, si.ravel(), ri.ravel()]
             reason[iv] = res.reason[gidx, si.ravel(), ri.ravel()]
     return RollStepResult(*(o.reshape(shape) for o in out), reason.reshape(shape))
+
+
+def _group_axis(group, x, G: int):
+    """Each group's sorted distinct values of ``x``: (axes (G, n) padded with the group's largest, rank of each x).
+
+    ``group`` (N,) in 0..G-1 names each input's group; every group has at least one input.
+    """
+    order = np.lexsort((x, group))
+    gs, xs = group[order], x[order]
+    new = np.ones(xs.size, dtype=bool)
+    new[1:] = (gs[1:] != gs[:-1]) | (xs[1:] != xs[:-1])
+    uid = np.cumsum(new) - 1                       # distinct (group, value) of each sorted input
+    ug, ux = gs[new], xs[new]
+    counts = np.bincount(ug, minlength=G)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rank_u = np.arange(ug.size) - first[ug]
+    axes = np.repeat(ux[first + counts - 1][:, None], counts.max(), axis=1)
+    axes[ug, rank_u] = ux
+    rank = np.empty(x.size, dtype=np.int64)
+    rank[order] = rank_u[uid]
+    return axes, rank
 
 
 def _diag_groups(keys, s, r, p, dtype, chunk):
