@@ -113,6 +113,11 @@ def main(argv=None):
     print(f"solve per policy          : {per.mean():7.2f} s mean, {per.max():.2f} s max, "
           f"{np.mean(tm['iterations']):.1f} PI iterations mean (all {per.size}: {tm['solves_wall_seconds']:.1f} s "
           f"wall in parallel); equilibrium {tm['equilibrium_seconds'] / per.size:.2f} s per policy")
+    if g.refine_levels > 0:
+        cands = [pol.metadata["solver"].get("refine_candidates", 0) for pol in pols]
+        print(f"action search             : {tm['refine_seconds']:8.1f} s wall ({g.refine_levels} levels, up to "
+              f"{g.refine_rounds} rounds, {g.refine_starts} starts; {np.mean(cands) / sg.size:.0f} candidates "
+              f"per state and policy, mean)")
     print(f"{len(pols)} policies, total       : {total:8.1f} s wall, {cpu:.1f} s CPU (target <= 600 s)")
     print(f"peak resident memory      : {peak_rss_mib():8.1f} MiB (main), "
           f"{peak_rss_mib(resource.RUSAGE_CHILDREN):.1f} MiB (largest worker)")
