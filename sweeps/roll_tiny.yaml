@@ -13,5 +13,6 @@ fixed:                                     # coarse grid: 16 x 5 x 5 states x 7 
   step_angle_step: 0.1
   step_roll_step: 0.125
   torque_step: 0.5
+  refine_levels: 1                         # one level of the action search (shipped 2)
 axes:
   swing: [0.5, 1.0]                        # w_swing of eq. (4) (paper 1)

@@ -331,6 +331,13 @@ def torque_step_setting(shipped: float) -> Setting:
                    description=f"ankle-torque resolution (shipped {shipped:g} N m)")
 
 
+def refine_levels_setting(shipped: int) -> Setting:
+    """``refine_levels``: the coarse-to-fine action search of the walkers whose grid spec has one."""
+    return Setting("refine_levels", "grid", "refine_levels", "", 0, 6, integer=True,
+                   description="levels of the coarse-to-fine action search after the grid solve, the step "
+                               f"halved at each (shipped {shipped}; 0: none)")
+
+
 def leg_length_setting() -> Setting:
     """``leg_length`` of the walkers whose params name it so (the paper's 1 m legs)."""
     return Setting("leg_length", "params", "leg_length", "m", 0.0, 10.0, lo_open=True,

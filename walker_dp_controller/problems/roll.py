@@ -460,15 +460,16 @@ def sweep_model(walker):
         sw.leg_length_setting(),
         sw.limit_setting("torque_limit", "max_ankle_torque", 10.0, "ankle torque bound |tau| (paper 1 N m)"),
         sw.limit_setting("step_roll_limit", "max_step_roll", 1.0, "lateral foot placement bound |step roll| (0.5 rad)"),
-        sw.pitch_rates_setting(31),
+        sw.pitch_rates_setting(61),
         S("roll_step", "grid", "roll_step", "rad", 0.0, 0.25, lo_open=True,
           description="roll resolution of the TOP state over [-0.25, 0.25] rad (shipped 0.05)"),
         S("roll_rate_step", "grid", "roll_rate_step", "rad/s", 0.0, 0.5, lo_open=True,
           description="roll-rate resolution of the TOP state over [-0.5, 0.5] rad/s (shipped 0.1)"),
         *sw.step_angle_settings(0.2, 0.9, 0.05),
         S("step_roll_step", "grid", "step_roll_step", "rad", 0.0, 1.0, lo_open=True,
-          description="step-roll resolution over [-limit, limit] (shipped 0.05 rad)"),
-        sw.torque_step_setting(0.25))
+          description="step-roll resolution over [-limit, limit] (shipped 0.1 rad)"),
+        sw.torque_step_setting(0.25),
+        sw.refine_levels_setting(2))
     unused = {"torso": "the torso weight (eq. 5) does not enter the roll cost (eq. 4); sweep it with a torso model"}
     return sw.SweepModel(walker, settings=settings, check=_sweep_check, unused=unused,
                          metrics=sw.common_metrics(walker, extras=("spectral_radius", "roll_spectral_radius"),

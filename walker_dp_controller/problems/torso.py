@@ -627,8 +627,7 @@ def sweep_model(walker):
           description="torso-target resolution over [-0.2, 0.5] rad (shipped 0.1)"),
         *sw.step_angle_settings(0.2, 0.98, 0.04),
         sw.torque_step_setting(0.2),
-        S("refine_levels", "grid", "refine_levels", "", 0, 6, integer=True,
-          description="levels of the coarse-to-fine action search after the grid solve, the step halved at each (shipped 3; 0: none)"))
+        sw.refine_levels_setting(3))
     vertical = walker.name != "torso"
     why = f"{walker.name} holds the torso target at 0"
     unused = ({"torso": f"{why}, so the torso term of eq. (5) is 0; sweep it with --model torso",
