@@ -1,4 +1,4 @@
-"""Coarse-to-fine action search: exhaustive on the table's grid, then local rounds around each optimum.
+"""Coarse-to-fine action search: exhaustive on the table's grid, then a compass search around the optima.
 
 The paper searches every action of one grid and mentions "more sophisticated
 search algorithms" for the minimisation.  This is ours, one implementation
@@ -6,20 +6,26 @@ for every walker whose problem sets ``grid.refine_levels`` (the walker with a
 torso, the 3D walker with roll):
 
 1. solve the DP exhaustively on the transition table (:mod:`.solver`);
-2. round ``l = 1 .. levels``: at every state, evaluate the ``3**m - 1``
-   actions offset by 0 or plus or minus ``step / 2**l`` in each of the ``m``
-   actions from the current optimum (an action whose step is 0 is held), by
-   the problem's batch step map (:meth:`Problem.candidate_steps
-   <walker_dp_controller.problems.base.Problem.candidate_steps>`), and
-   re-solve the DP over the table's actions plus every candidate so far
-   (exact policy iteration on the enlarged, state-dependent action set);
-3. exactness: if any table action outside those kept for the rounds improves
-   on the result, re-solve over every table action plus all the candidates.
+2. start ``refine_starts`` tracks per state: the exhaustive optimum and the
+   next-best table actions that are local minima of Q
+   (:func:`local_minima_starts`);
+3. level ``l = 1 .. levels``, up to ``refine_rounds`` rounds each: for every
+   track that moved, evaluate its centre and the actions offset by plus or
+   minus ``step / 2**l`` in each of the ``m`` actions (``3**m``; an action
+   whose step is 0 is held) by the problem's batch step map
+   (:meth:`Problem.candidate_steps
+   <walker_dp_controller.problems.base.Problem.candidate_steps>`, through a
+   :class:`StepCache`), re-solve the DP over the table's best actions plus
+   the best candidates so far (exact policy iteration on the enlarged,
+   state-dependent action set), and move each centre to its best candidate;
+   after the first level only the DP's own choice is refined;
+4. exactness: if any table action outside those kept for the rounds improves
+   on the result, re-solve over every table action plus the candidates.
 
 So the result is never worse than the exhaustive search on the table
-(tested), and its action resolution is ``2**levels`` times finer.  Whether it
-finds what an exhaustive search over the fine grid would is measured by
-``test/test_refine.py``.
+(tested), and its action resolution is ``2**levels`` times finer.  How often
+it finds what an exhaustive search over the fine grid finds is measured by
+``test/test_action_search.py``.
 """
 from __future__ import annotations
 
