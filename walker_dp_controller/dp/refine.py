@@ -182,34 +182,25 @@ class StepCache:
     def steps(self, si, actions):
         """(next states, step time, failed) of states ``si`` (indices) and actions (N, m)."""
         code = self._code(si, actions)
-        uniq, inv = np.unique(code, return_inverse=True)
-        pos = np.searchsorted(self.codes, uniq)
-        known = (pos < self.codes.size) & (self.codes[np.minimum(pos, self.codes.size - 1)] == uniq) \
-            if self.codes.size else np.zeros(uniq.size, dtype=bool)
-        known &= uniq >= 0
-        first = np.zeros(uniq.size, dtype=np.int64)
-        first[inv[::-1]] = np.arange(code.size)[::-1]          # an input of each distinct code
-        new = np.nonzero(~known & (uniq >= 0))[0]
-        off = np.nonzero(code < 0)[0]                          # off the lattice: no cache
-        todo = np.concatenate([first[new], off])
+        on, off = np.nonzero(code >= 0)[0], np.nonzero(code < 0)[0]   # off the lattice: not cached
+        uniq, first = np.unique(code[on], return_index=True)
+        fresh = ~np.isin(uniq, self.codes)
+        n_new = int(fresh.sum())
+        todo = np.concatenate([on[first[fresh]], off])
+        self.evaluated += todo.size
         res = self.problem.candidate_steps(self.states[si[todo]], actions[todo], dtype=self.dtype) \
             if todo.size else None
-        self.evaluated += todo.size
-        out = None
-        if res is not None:
-            out = [np.empty((code.size,) + r.shape[1:], dtype=r.dtype) for r in res]
-            for o, r in zip(out, res):
-                o[off] = r[new.size:]
-        if new.size:
-            fresh = [r[:new.size] for r in res]
-            codes = np.concatenate([self.codes, uniq[new]])
+        if n_new:
+            codes = np.concatenate([self.codes, uniq[fresh]])
             order = np.argsort(codes, kind="stable")
-            self.results = ([np.concatenate([c, f])[order] for c, f in zip(self.results, fresh)]
-                            if self.results is not None else [f[order] for f in fresh])
+            parts = [r[:n_new] for r in res]
+            self.results = [f[order] for f in parts] if self.results is None else \
+                [np.concatenate([c, f])[order] for c, f in zip(self.results, parts)]
             self.codes = codes[order]
-        if out is None:
-            out = [np.empty((code.size,) + r.shape[1:], dtype=r.dtype) for r in self.results]
-        on = np.nonzero(code >= 0)[0]
+        out = [np.empty((code.size,) + r.shape[1:], dtype=r.dtype) for r in (res or self.results)]
+        if off.size:
+            for o, r in zip(out, res):
+                o[off] = r[n_new:]
         if on.size:
             at = np.searchsorted(self.codes, code[on])
             for o, r in zip(out, self.results):

@@ -340,11 +340,8 @@ class Problem:
         (next states (..., n), step time, failed), failed as the table marks
         it (:meth:`dp_failed`).
         """
-        model = walkers.get(self.model).model_module()
-        r = model.step_map(*np.moveaxis(np.asarray(states, dtype=float), -1, 0),
-                           *np.moveaxis(np.asarray(actions, dtype=float), -1, 0), self.params, dtype=dtype)
-        nxt = np.stack([getattr(r, "next_" + n) for n in self.state_names], axis=-1)
-        return nxt, r.step_time, self.dp_failed(nxt, r.reason)
+        nxt, t, reason = self.step_result(states, actions, dtype=dtype)
+        return nxt, t, self.dp_failed(nxt, reason)
 
     def dp_failed(self, next_state, reason):
         """Where the DP treats a step as a failure (terminal): default, where the model reports one."""
@@ -369,16 +366,18 @@ class Problem:
         nxt, t, reason = self.step_result(states, actions)
         return nxt, t, reason != 0
 
-    def step_result(self, states, actions, params=None):
+    def step_result(self, states, actions, params=None, dtype=None):
         """:meth:`return_step` with the model's failure reason codes (0 = ok) in place of ``fell``.
 
         ``params``: the simulated walker (default: the problem's own), e.g. a
-        mismatched one (``walker_dp robustness``).
+        mismatched one (``walker_dp robustness``); ``dtype``: the integration's
+        (default: the model's own).
         """
         model = walkers.get(self.model).model_module()
         r = model.step_map(*np.moveaxis(np.asarray(states, dtype=float), -1, 0),
                            *np.moveaxis(np.asarray(actions, dtype=float), -1, 0),
-                           self.params if params is None else params)
+                           self.params if params is None else params,
+                           **({} if dtype is None else {"dtype": dtype}))
         return np.stack([getattr(r, "next_" + n) for n in self.state_names], axis=-1), r.step_time, r.reason
 
     def fixed_point(self, eq: dict) -> tuple:
