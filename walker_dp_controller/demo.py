@@ -222,8 +222,7 @@ class DemoError(Exception):
 class Run:
     """The demo's own node: publishes cmd_vel, watches top, step_command and status."""
 
-    def __init__(self, segments, hold: float, leg_length: float, context, model: str = "planar",
-                 lockstep: bool = False):
+    def __init__(self, segments, hold: float, leg_length: float, context, model: str = "planar"):
         from diagnostic_msgs.msg import DiagnosticStatus
         from geometry_msgs.msg import Twist
         from rclpy.experimental import EventsExecutor
@@ -264,7 +263,6 @@ class Run:
         self.next_segment = 1
         self.end_s = hold * len(segments)
         self.origin_s = None             # sim time the walk started (first command applied)
-        self.lockstep = lockstep         # the walk starts at TOP 0 itself (the sim waits for it)
         self.last_progress = time.monotonic()
 
     # callbacks
@@ -316,11 +314,6 @@ class Run:
         index = self._by_stamp[stamp_ns]
         st = self.steps[index]
         st.step_angle, st.ankle_torque, st.more_actions = step_angle, torque, more_actions
-        if self.origin_s is None and self.lockstep and index == 0:
-            # in lockstep the walk starts with the answer to TOP 0, at its stamp: taken from
-            # the stamps, not from when a status message reaches this node (a busy machine
-            # can deliver that seconds of sim time later)
-            self.origin_s = stamp_ns * 1e-9
         # send the next segment's speed one step ahead if this step ends past its start:
         # the controller then answers the next TOP with the new policy
         if self.origin_s is not None and self.next_segment < len(self.segments) \
@@ -484,7 +477,7 @@ def walk(args, segments, leg_length: float, env: dict, bag_dir: Path, log_dir: P
     from rclpy.context import Context
     context = Context()
     rclpy.init(context=context, domain_id=args.domain_id)
-    run = Run(segments, args.hold, leg_length, context, args.model, lockstep=args.fast)
+    run = Run(segments, args.hold, leg_length, context, args.model)
     record = not args.no_record
     children: dict = {}
     error = None
